@@ -1,0 +1,148 @@
+"""Maze2D on gymnasium-robotics PointMaze, made to score like D4RL's maze2d.
+
+PointMaze's layouts and point-mass dynamics equal D4RL's, but it draws a random goal
+each reset, rewards within 0.45 of the goal and returns dict observations. D4RL's
+maze2d fixes one evaluation goal cell, rewards within 0.5 of it, never terminates and
+observes (x, y, vx, vy). `Maze2DEnv` restores D4RL's behaviour; `MazeLayout` gives the
+wall map in PointMaze's frame, used by data generation, the feasibility penalty and plots.
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass
+from functools import cached_property
+
+import gymnasium as gym
+import numpy as np
+from gymnasium_robotics.envs.maze import maps
+from gymnasium_robotics.envs.maze.point_maze import PointMazeEnv
+
+# D4RL's goal radius for maze2d (PointMaze itself uses 0.45).
+D4RL_GOAL_RADIUS = 0.5
+# D4RL jitters the start position by U(-0.1, 0.1) per axis.
+D4RL_START_NOISE = 0.1
+
+
+@dataclass(frozen=True)
+class MazeLayout:
+    """A maze's wall map (1 = wall) and D4RL evaluation goal cell, in PointMaze's frame.
+
+    Cell (row, col) has its centre at x = col + 0.5 - W/2, y = H/2 - 0.5 - row (unit
+    cells), exactly as `gymnasium_robotics.envs.maze.maze_v4.Maze.cell_rowcol_to_xy`.
+    """
+
+    name: str
+    wall_map: tuple[tuple[int, ...], ...]
+    goal_cell: tuple[int, int]
+
+    @cached_property
+    def walls(self) -> np.ndarray:
+        """(rows, cols) bool array, True where a wall is."""
+        return np.asarray(self.wall_map, dtype=bool)
+
+    @property
+    def rows(self) -> int:
+        return self.walls.shape[0]
+
+    @property
+    def cols(self) -> int:
+        return self.walls.shape[1]
+
+    def cell_center(self, cells: np.ndarray) -> np.ndarray:
+        """(..., 2) integer (row, col) -> (..., 2) xy of the cell centres."""
+        cells = np.asarray(cells, dtype=np.float64)
+        x = cells[..., 1] + 0.5 - self.cols / 2
+        y = self.rows / 2 - 0.5 - cells[..., 0]
+        return np.stack([x, y], axis=-1)
+
+    def xy_to_cell(self, xy: np.ndarray) -> np.ndarray:
+        """(..., 2) xy -> (..., 2) integer (row, col); may fall outside the map."""
+        xy = np.asarray(xy, dtype=np.float64)
+        row = np.floor(self.rows / 2 - xy[..., 1]).astype(np.int64)
+        col = np.floor(xy[..., 0] + self.cols / 2).astype(np.int64)
+        return np.stack([row, col], axis=-1)
+
+    def in_wall(self, xy: np.ndarray) -> np.ndarray:
+        """(..., 2) xy -> (...) bool: inside a wall cell or outside the map."""
+        cells = self.xy_to_cell(xy)
+        row, col = cells[..., 0], cells[..., 1]
+        inside = (row >= 0) & (row < self.rows) & (col >= 0) & (col < self.cols)
+        wall = np.ones(row.shape, dtype=bool)
+        wall[inside] = self.walls[row[inside], col[inside]]
+        return wall
+
+    def free_cells(self) -> np.ndarray:
+        """(n_free, 2) integer (row, col) of every free cell, row-major order."""
+        return np.argwhere(~self.walls)
+
+    @property
+    def goal_xy(self) -> np.ndarray:
+        return self.cell_center(np.array(self.goal_cell))
+
+    def extent(self) -> tuple[float, float, float, float]:
+        """(left, right, bottom, top) of the whole map in xy, for plotting."""
+        return (-self.cols / 2, self.cols / 2, -self.rows / 2, self.rows / 2)
+
+
+def _layout(name: str, wall_map: list[list[int]], goal_cell: tuple[int, int]) -> MazeLayout:
+    return MazeLayout(name, tuple(tuple(int(c) for c in row) for row in wall_map), goal_cell)
+
+
+# D4RL's evaluation goal cells: U-Maze (1,1), Medium (6,6), Large (7,9), in (row, col).
+MAZE_LAYOUTS: dict[str, MazeLayout] = {
+    "umaze": _layout("umaze", maps.U_MAZE, (1, 1)),
+    "medium": _layout("medium", maps.MEDIUM_MAZE, (6, 6)),
+    "large": _layout("large", maps.LARGE_MAZE, (7, 9)),
+}
+
+
+def feasibility_penalty(layout: MazeLayout, xy: np.ndarray) -> np.ndarray:
+    """Psi(x): how many plan states lie inside walls. (..., H, 2) xy -> (...) float."""
+    return layout.in_wall(xy).sum(axis=-1).astype(np.float64)
+
+
+class Maze2DEnv(gym.Wrapper):
+    """PointMaze with D4RL maze2d's fixed goal, 0.5 goal radius and flat observations.
+
+    Observation: (x, y, vx, vy). Reward: 1.0 when the new position is within 0.5 of the
+    goal cell's centre, else 0.0. Never terminates; `gym.wrappers.TimeLimit` truncates.
+    The start is a random free cell (not the goal's) plus U(-0.1, 0.1) jitter, as in D4RL.
+    """
+
+    def __init__(self, layout: MazeLayout, render_mode: str | None = None):
+        env = PointMazeEnv(
+            maze_map=[list(row) for row in layout.wall_map],
+            render_mode=render_mode,
+            continuing_task=True,
+            reset_target=False,
+        )
+        env.position_noise_range = D4RL_START_NOISE  # not a constructor argument here
+        super().__init__(env)
+        self.layout = layout
+        self.observation_space = env.observation_space["observation"]
+        self._goal = layout.goal_xy
+
+    def reset(self, *, seed: int | None = None, options: dict | None = None):
+        options = {"goal_cell": np.array(self.layout.goal_cell), **(options or {})}
+        obs, info = self.env.reset(seed=seed, options=options)
+        maze_env = self.env.unwrapped
+        maze_env.goal = self._goal.copy()  # D4RL's goal sits at the cell centre, no noise
+        maze_env.update_target_site_pos()
+        info["goal"] = self._goal.copy()
+        return obs["observation"].astype(np.float64), info
+
+    def step(self, action):
+        obs, _, _, truncated, info = self.env.step(action)
+        state = obs["observation"].astype(np.float64)
+        distance = float(np.linalg.norm(state[:2] - self._goal))
+        reward = float(distance <= D4RL_GOAL_RADIUS)
+        info["success"] = distance <= D4RL_GOAL_RADIUS
+        return state, reward, False, truncated, info
+
+
+def make_maze2d_env(
+    layout_name: str, episode_length: int, render_mode: str | None = None
+) -> gym.Env:
+    """Maze2D evaluation environment for `layout_name`, truncated at `episode_length`."""
+    env = Maze2DEnv(MAZE_LAYOUTS[layout_name], render_mode=render_mode)
+    return gym.wrappers.TimeLimit(env, max_episode_steps=episode_length)

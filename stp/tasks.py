@@ -1,0 +1,210 @@
+"""The paper's tasks: environment, planning settings, episode length and D4RL references.
+
+Planning settings follow the paper (appendix "Planning horizon and stride" and
+"Inference settings"): H and M per domain, K = 2 for AntMaze and 3 elsewhere, C = 30.
+Reference returns are D4RL's, used for the normalised score 100 * (R - min) / (max - min).
+"""
+
+from __future__ import annotations
+
+from collections.abc import Callable
+from dataclasses import dataclass, field
+
+import gymnasium as gym
+
+
+@dataclass(frozen=True)
+class TaskSpec:
+    """Everything the pipeline needs to know about one benchmark task."""
+
+    name: str  # our task name, D4RL style, e.g. "maze2d-umaze"
+    domain: str  # "maze2d", "antmaze", "locomotion", "kitchen" or "adroit"
+    env_id: str  # Gymnasium id of the evaluation environment (gymnasium-robotics / MuJoCo)
+    horizon: int  # H: planned states per plan, the current state included
+    stride: int  # M: environment steps between consecutive planned states
+    sampling_steps: int  # K: shortcut steps per plan (d = 1/K)
+    candidates: int  # C: candidate plans scored per planning step
+    episode_length: int  # evaluation episode length in environment steps
+    ref_min_score: float  # D4RL reference return of a random policy
+    ref_max_score: float  # D4RL reference return of an expert
+    d4rl_name: str  # D4RL dataset name (file <name>.hdf5 under ~/.d4rl/datasets)
+    minari_id: str | None  # Minari dataset id, when Minari hosts this dataset
+    generator: str | None  # name of our generator for this task's data, if we have one
+    maze: str | None = None  # maze layout name ("umaze", "medium", "large") for mazes
+    discount: float = 0.99  # gamma of the critic's return-to-go target
+    env_kwargs: dict = field(default_factory=dict)  # extra gym.make arguments
+
+    def normalize_score(self, episode_return: float) -> float:
+        """D4RL normalised score (x100)."""
+        span = self.ref_max_score - self.ref_min_score
+        return 100.0 * (episode_return - self.ref_min_score) / span
+
+    def make_env(self, render_mode: str | None = None) -> gym.Env:
+        """A fresh evaluation environment, truncated at `episode_length`."""
+        return _ENV_FACTORIES[self.domain](self, render_mode)
+
+
+def _make_maze2d(spec: TaskSpec, render_mode: str | None) -> gym.Env:
+    from stp.envs.maze import make_maze2d_env
+
+    assert spec.maze is not None
+    return make_maze2d_env(spec.maze, spec.episode_length, render_mode=render_mode)
+
+
+def _make_kitchen(spec: TaskSpec, render_mode: str | None) -> gym.Env:
+    from stp.envs.kitchen import make_kitchen_env
+
+    return make_kitchen_env(spec, render_mode=render_mode)
+
+
+def _make_gym(spec: TaskSpec, render_mode: str | None) -> gym.Env:
+    import gymnasium_robotics
+
+    gym.register_envs(gymnasium_robotics)
+    return gym.make(
+        spec.env_id,
+        max_episode_steps=spec.episode_length,
+        render_mode=render_mode,
+        **spec.env_kwargs,
+    )
+
+
+_ENV_FACTORIES: dict[str, Callable[[TaskSpec, str | None], gym.Env]] = {
+    "maze2d": _make_maze2d,
+    "antmaze": _make_gym,
+    "locomotion": _make_gym,
+    "kitchen": _make_kitchen,
+    "adroit": _make_gym,
+}
+
+
+def _build_registry() -> dict[str, TaskSpec]:
+    tasks: list[TaskSpec] = []
+    maze_refs = {
+        "umaze": ("UMaze", 300, 23.85, 161.86),
+        "medium": ("Medium", 600, 13.13, 277.39),
+        "large": ("Large", 800, 6.7, 273.99),
+    }
+    for maze, (gym_name, length, lo, hi) in maze_refs.items():
+        tasks.append(
+            TaskSpec(
+                name=f"maze2d-{maze}",
+                domain="maze2d",
+                env_id=f"PointMaze_{gym_name}-v3",
+                horizon=32,
+                stride=15,
+                sampling_steps=3,
+                candidates=30,
+                episode_length=length,
+                ref_min_score=lo,
+                ref_max_score=hi,
+                d4rl_name=f"maze2d-{maze}-sparse-v1",
+                minari_id=f"D4RL/pointmaze/{maze}-v2",
+                generator="maze2d",
+                maze=maze,
+            )
+        )
+    for size, gym_size in (("medium", "Medium"), ("large", "Large")):
+        for kind in ("play", "diverse"):
+            # AntMaze-Large's C is not given in the paper; 30 is kept (see README).
+            tasks.append(
+                TaskSpec(
+                    name=f"antmaze-{size}-{kind}",
+                    domain="antmaze",
+                    env_id=f"AntMaze_{gym_size}_Diverse_GR-v4"
+                    if kind == "diverse"
+                    else f"AntMaze_{gym_size}-v4",
+                    horizon=40,
+                    stride=25,
+                    sampling_steps=2,
+                    candidates=30,
+                    episode_length=1000,
+                    ref_min_score=0.0,
+                    ref_max_score=1.0,
+                    d4rl_name=f"antmaze-{size}-{kind}-v2",
+                    minari_id=f"D4RL/antmaze/{size}-{kind}-v1",
+                    generator=None,
+                    maze=size,
+                    env_kwargs={"continuing_task": False},
+                )
+            )
+    loco_refs = {
+        "hopper": ("Hopper-v5", -20.272305, 3234.3),
+        "walker2d": ("Walker2d-v5", 1.629008, 4592.3),
+        "halfcheetah": ("HalfCheetah-v5", -280.178953, 12135.0),
+    }
+    for robot, (env_id, lo, hi) in loco_refs.items():
+        for kind in ("medium", "medium-replay"):
+            tasks.append(
+                TaskSpec(
+                    name=f"{robot}-{kind}",
+                    domain="locomotion",
+                    env_id=env_id,
+                    horizon=4,
+                    stride=1,
+                    sampling_steps=3,
+                    candidates=30,
+                    episode_length=1000,
+                    ref_min_score=lo,
+                    ref_max_score=hi,
+                    d4rl_name=f"{robot}-{kind}-v2",
+                    minari_id=f"mujoco/{robot}/medium-v0" if kind == "medium" else None,
+                    generator=None,
+                )
+            )
+    for kind in ("mixed", "partial"):
+        tasks.append(
+            TaskSpec(
+                name=f"kitchen-{kind}",
+                domain="kitchen",
+                env_id="FrankaKitchen-v1",
+                horizon=32,
+                stride=4,
+                sampling_steps=3,
+                candidates=30,
+                episode_length=280,
+                ref_min_score=0.0,
+                ref_max_score=4.0,
+                d4rl_name=f"kitchen-{kind}-v0",
+                minari_id=f"D4RL/kitchen/{kind}-v2",
+                generator=None,
+                env_kwargs={"tasks_to_complete": ["microwave", "kettle", "light switch", "slide cabinet"]},
+            )
+        )
+    adroit_refs = {
+        "pen": ("AdroitHandPen-v1", 100, 96.262799, 3076.833),
+        "door": ("AdroitHandDoor-v1", 200, -56.512833, 2880.569),
+        "hammer": ("AdroitHandHammer-v1", 200, -274.856578, 12794.135),
+        "relocate": ("AdroitHandRelocate-v1", 200, -6.425911, 4233.878),
+    }
+    for tool, (env_id, length, lo, hi) in adroit_refs.items():
+        tasks.append(
+            TaskSpec(
+                name=f"{tool}-expert",
+                domain="adroit",
+                env_id=env_id,
+                horizon=32,
+                stride=2,
+                sampling_steps=3,
+                candidates=30,
+                episode_length=length,
+                ref_min_score=lo,
+                ref_max_score=hi,
+                d4rl_name=f"{tool}-expert-v1",
+                minari_id=f"D4RL/{tool}/expert-v2",
+                generator=None,
+            )
+        )
+    return {task.name: task for task in tasks}
+
+
+TASKS: dict[str, TaskSpec] = _build_registry()
+
+
+def get_task(name: str) -> TaskSpec:
+    """The task called `name`, or a one-line error listing the known names."""
+    try:
+        return TASKS[name]
+    except KeyError:
+        known = ", ".join(TASKS)
+        raise ValueError(f"unknown task {name!r}; known tasks: {known}") from None
