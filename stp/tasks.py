@@ -32,6 +32,8 @@ class TaskSpec:
     generator: str | None  # name of our generator for this task's data, if we have one
     maze: str | None = None  # maze layout name ("umaze", "medium", "large") for mazes
     discount: float = 0.99  # gamma of the critic's return-to-go target
+    absorbing_end: bool = False  # critic treats an episode's last state as absorbing (mazes)
+    relative_xy: bool = False  # inverse dynamics ignores the absolute position (mazes)
     env_kwargs: dict = field(default_factory=dict)  # extra gym.make arguments
 
     def normalize_score(self, episode_return: float) -> float:
@@ -102,6 +104,8 @@ def _build_registry() -> dict[str, TaskSpec]:
                 minari_id=f"D4RL/pointmaze/{maze}-v2",
                 generator="maze2d",
                 maze=maze,
+                absorbing_end=True,
+                relative_xy=True,
             )
         )
     for size, gym_size in (("medium", "Medium"), ("large", "Large")):
@@ -125,6 +129,7 @@ def _build_registry() -> dict[str, TaskSpec]:
                     minari_id=f"D4RL/antmaze/{size}-{kind}-v1",
                     generator=None,
                     maze=size,
+                    relative_xy=True,
                     env_kwargs={"continuing_task": False},
                 )
             )
@@ -152,7 +157,13 @@ def _build_registry() -> dict[str, TaskSpec]:
                     generator=None,
                 )
             )
-    for kind in ("mixed", "partial"):
+    # D4RL: kitchen-mixed is KitchenMicrowaveKettleBottomBurnerLightV0, kitchen-partial
+    # KitchenMicrowaveKettleLightSliderV0.
+    kitchen_tasks = {
+        "mixed": ["microwave", "kettle", "bottom burner", "light switch"],
+        "partial": ["microwave", "kettle", "light switch", "slide cabinet"],
+    }
+    for kind, kitchen_goal in kitchen_tasks.items():
         tasks.append(
             TaskSpec(
                 name=f"kitchen-{kind}",
@@ -168,7 +179,7 @@ def _build_registry() -> dict[str, TaskSpec]:
                 d4rl_name=f"kitchen-{kind}-v0",
                 minari_id=f"D4RL/kitchen/{kind}-v2",
                 generator=None,
-                env_kwargs={"tasks_to_complete": ["microwave", "kettle", "light switch", "slide cabinet"]},
+                env_kwargs={"tasks_to_complete": kitchen_goal},
             )
         )
     adroit_refs = {

@@ -1,0 +1,1 @@
+"""The three networks STP trains: shortcut planner (DiT), critic, inverse dynamics."""

@@ -1,0 +1,1 @@
+"""Training targets, kept apart from the networks they train."""

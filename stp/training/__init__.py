@@ -1,0 +1,1 @@
+"""One training stage for the shortcut planner, critic and inverse dynamics."""

@@ -1,0 +1,47 @@
+"""Atomic checkpoints: a killed run never leaves a half-written file behind."""
+
+from __future__ import annotations
+
+import os
+from pathlib import Path
+from typing import Any
+
+import torch
+
+
+class CheckpointError(ValueError):
+    """A checkpoint is missing or belongs to another task or model shape."""
+
+
+def save_checkpoint(path: Path, payload: dict[str, Any]) -> None:
+    """torch.save to a temporary file beside `path`, fsync, then rename over it."""
+    path.parent.mkdir(parents=True, exist_ok=True)
+    tmp = path.with_name(f".{path.name}.{os.getpid()}.tmp")
+    try:
+        with open(tmp, "wb") as f:
+            torch.save(payload, f)
+            f.flush()
+            os.fsync(f.fileno())
+        os.replace(tmp, path)
+    finally:
+        tmp.unlink(missing_ok=True)
+
+
+def load_checkpoint(path: Path) -> dict[str, Any]:
+    if not path.is_file():
+        raise CheckpointError(f"{path}: no checkpoint here; train first with `stp train TASK`")
+    return torch.load(path, map_location="cpu", weights_only=False)
+
+
+def check_compatible(payload: dict[str, Any], task: str, obs_dim: int, horizon: int) -> None:
+    """Refuse a checkpoint trained for another task or with other dimensions."""
+    meta = payload["meta"]
+    if meta["task"] != task:
+        raise CheckpointError(
+            f"checkpoint is for task {meta['task']!r}, not {task!r}; use a run directory of {task}"
+        )
+    if (meta["obs_dim"], meta["horizon"]) != (obs_dim, horizon):
+        raise CheckpointError(
+            f"checkpoint has obs_dim={meta['obs_dim']} H={meta['horizon']}, but this data gives "
+            f"obs_dim={obs_dim} H={horizon}; start a new run directory"
+        )

@@ -1,0 +1,92 @@
+"""Typed training configuration; saved in the run directory and read back on resume."""
+
+from __future__ import annotations
+
+import dataclasses
+import json
+from dataclasses import dataclass, field
+from pathlib import Path
+from typing import Literal
+
+from stp.objectives.shortcut import ShortcutObjectiveConfig
+
+
+@dataclass
+class ModelConfig:
+    hidden: int = 64  # DiT width (d_model)
+    depth: int = 2  # DiT blocks
+    heads: int = 4  # attention heads per block
+    mlp_ratio: float = 4.0  # DiT MLP width as a multiple of `hidden`
+    critic_hidden: int = 256  # critic MLP width
+    critic_layers: int = 3  # critic MLP hidden layers
+    id_hidden: int = 256  # inverse-dynamics MLP width
+    id_layers: int = 3  # inverse-dynamics MLP hidden layers
+
+
+# `paper` is the closest public planner's scale; depth 8 for AntMaze is applied by
+# `model_preset`. `cpu` trains the main job in minutes on 2 cores.
+PRESETS: dict[str, ModelConfig] = {
+    "cpu": ModelConfig(hidden=64, depth=2, heads=4),
+    "paper": ModelConfig(hidden=256, depth=2, heads=4),
+}
+
+
+def model_preset(preset: str, domain: str) -> ModelConfig:
+    config = dataclasses.replace(PRESETS[preset])
+    if preset == "paper" and domain == "antmaze":
+        config.depth = 8
+    return config
+
+
+@dataclass
+class DataConfig:
+    source: Literal["generated", "d4rl", "minari"] = "generated"  # where the episodes come from
+    path: Path | None = None  # explicit dataset file (D4RL layout); overrides `source`
+    data_dir: Path | None = (
+        None  # where generated data lives (default $STP_DATA_DIR or ~/.cache/stp)
+    )
+    num_steps: int | None = None  # transitions to generate (default: D4RL's size for the task)
+    seed: int = 0  # data-generation seed
+
+
+@dataclass
+class TrainConfig:
+    task: str = "maze2d-umaze"  # task name from `stp tasks`
+    preset: Literal["cpu", "paper"] = "cpu"  # network sizes, see PRESETS
+    steps: int = 6000  # gradient steps
+    batch_size: int = 64  # windows per step
+    lr: float = 3e-4  # AdamW learning rate for all three networks
+    weight_decay: float = 0.0  # AdamW weight decay
+    grad_clip: float = 1.0  # global gradient-norm clip per network
+    ema_decay: float = 0.995  # EMA of the planner, used for sampling and bootstrap targets
+    horizon: int | None = None  # H; default: the task's
+    stride: int | None = None  # M; default: the task's
+    discount: float | None = None  # critic gamma; default: the task's
+    seed: int = 0  # training seed (network init and batch sampling)
+    log_every: int = 100  # steps between log rows (CSV and TensorBoard)
+    checkpoint_every: int = 1000  # steps between checkpoints (last.pt is always kept)
+    run_dir: Path | None = None  # default: runs/<task>-<preset>-seed<seed>
+    objective: ShortcutObjectiveConfig = field(default_factory=ShortcutObjectiveConfig)
+    data: DataConfig = field(default_factory=DataConfig)
+    model: ModelConfig | None = None  # default: the preset's sizes
+
+
+def config_to_dict(config: TrainConfig) -> dict:
+    return json.loads(json.dumps(dataclasses.asdict(config), default=str))
+
+
+def config_from_dict(raw: dict) -> TrainConfig:
+    raw = dict(raw)
+    objective = ShortcutObjectiveConfig(**raw.pop("objective"))
+    data = dict(raw.pop("data"))
+    for key in ("path", "data_dir"):
+        data[key] = Path(data[key]) if data[key] is not None else None
+    model = raw.pop("model")
+    run_dir = raw.pop("run_dir")
+    return TrainConfig(
+        **raw,
+        objective=objective,
+        data=DataConfig(**data),
+        model=ModelConfig(**model) if model is not None else None,
+        run_dir=Path(run_dir) if run_dir is not None else None,
+    )
