@@ -56,7 +56,7 @@ def sample_half_steps(
         d = torch.exp(log_lo + u * (log_hi - log_lo))
         t = torch.rand(n, generator=generator) * (1.0 - 2.0 * d)
         return d, t
-    levels = int(round(-torch.log2(torch.tensor(config.min_step)).item()))
+    levels = round(-torch.log2(torch.tensor(config.min_step)).item())
     dyadic = 2.0 ** -torch.arange(1, levels + 1, dtype=torch.float32)  # 1/2 .. min_step
     grid = dyadic
     if config.step_sampling == "dyadic+thirds":
@@ -81,7 +81,7 @@ def shortcut_targets(
     it runs under no_grad, which is the stop-gradient of the paper's L_SC.
     """
     batch = x_1.shape[0]
-    n_boot = int(round(batch * config.bootstrap_fraction)) if config.lambda_sc > 0 else 0
+    n_boot = round(batch * config.bootstrap_fraction) if config.lambda_sc > 0 else 0
     x_0 = torch.randn(x_1.shape, generator=generator)
 
     t = torch.rand(batch, generator=generator)
@@ -116,4 +116,4 @@ def shortcut_loss(
     fm = error[~boot].mean()
     sc = error[boot].mean() if boot.any() else torch.zeros(())
     total = fm + lambda_sc * sc
-    return total, {"loss_fm": float(fm), "loss_sc": float(sc)}
+    return total, {"loss_fm": fm.item(), "loss_sc": sc.item()}

@@ -8,6 +8,8 @@ from dataclasses import dataclass, field
 from pathlib import Path
 from typing import Literal
 
+import tyro
+
 from stp.objectives.shortcut import ShortcutObjectiveConfig
 
 
@@ -51,7 +53,7 @@ class DataConfig:
 
 @dataclass
 class TrainConfig:
-    task: str = "maze2d-umaze"  # task name from `stp tasks`
+    task: tyro.conf.Positional[str] = "maze2d-umaze"  # task name from `stp tasks`
     preset: Literal["cpu", "paper"] = "cpu"  # network sizes, see PRESETS
     steps: int = 6000  # gradient steps
     batch_size: int = 64  # windows per step
@@ -68,7 +70,8 @@ class TrainConfig:
     run_dir: Path | None = None  # default: runs/<task>-<preset>-seed<seed>
     objective: ShortcutObjectiveConfig = field(default_factory=ShortcutObjectiveConfig)
     data: DataConfig = field(default_factory=DataConfig)
-    model: ModelConfig | None = None  # default: the preset's sizes
+    # Network sizes; filled from `preset` by the trainer and saved with the run.
+    model: tyro.conf.Suppress[ModelConfig | None] = None
 
 
 def config_to_dict(config: TrainConfig) -> dict:

@@ -51,10 +51,18 @@ def resolve_config(config: TrainConfig) -> TrainConfig:
     )
 
 
-def train(config: TrainConfig, resume: Path | None = None, progress: bool = True) -> Path:
-    """Train all three networks; returns the run directory. `resume` continues a run."""
+def train(
+    config: TrainConfig | None = None, resume: Path | None = None, progress: bool = True
+) -> Path:
+    """Train all three networks; returns the run directory.
+
+    `resume` continues the run in that directory with its saved config (`config` is
+    then ignored).
+    """
     if resume is not None:
         config = dataclasses.replace(read_config(resume), run_dir=Path(resume))
+    if config is None:
+        raise ValueError("train() needs a config, or resume= a run directory")
     config = resolve_config(config)
     task = get_task(config.task)
     paths = RunPaths(Path(config.run_dir))  # type: ignore[arg-type]
@@ -166,9 +174,9 @@ def train(config: TrainConfig, resume: Path | None = None, progress: bool = True
                 batch.id_actions,
             )
             loss = loss_planner + loss_critic + loss_id
-            if not math.isfinite(float(loss)):
+            if not math.isfinite(loss.item()):
                 raise TrainingDiverged(
-                    f"loss became {float(loss)} at step {step}; the last good checkpoint "
+                    f"loss became {loss.item()} at step {step}; the last good checkpoint "
                     f"is {paths.last} - lower --lr or check the data for outliers"
                 )
 
@@ -183,7 +191,7 @@ def train(config: TrainConfig, resume: Path | None = None, progress: bool = True
             if done % config.log_every == 0 or done == config.steps:
                 rate = config.log_every / max(time.perf_counter() - tick, 1e-9)
                 tick = time.perf_counter()
-                row = {**terms, "loss_critic": float(loss_critic), "loss_id": float(loss_id)}
+                row = {**terms, "loss_critic": loss_critic.item(), "loss_id": loss_id.item()}
                 log.writerow(
                     [
                         done,

@@ -1,0 +1,5 @@
+"""`python -m stp` runs the `stp` command."""
+
+from stp.cli import main
+
+main()

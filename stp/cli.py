@@ -1,0 +1,173 @@
+"""The `stp` command. Thin: every subcommand calls the package's pieces in order."""
+
+from __future__ import annotations
+
+import sys
+import time
+from dataclasses import dataclass
+from pathlib import Path
+from typing import Annotated
+
+import tyro
+
+from stp.planning.planner import PlannerConfig
+from stp.training.config import TrainConfig
+
+
+@dataclass
+class Generate:
+    """Generate a task's dataset (D4RL's maze2d collection procedure) into the data directory."""
+
+    task: tyro.conf.Positional[str]  # task name, e.g. maze2d-umaze
+    num_steps: int | None = None  # transitions (default: D4RL's 1M / 2M / 4M)
+    seed: int = 0  # collection seed; the same seed gives the same file
+    data_dir: Path | None = None  # default: $STP_DATA_DIR or ~/.cache/stp
+
+
+@dataclass
+class Reference:
+    """Measure the waypoint expert's and a random policy's returns on a maze."""
+
+    task: tyro.conf.Positional[str]  # a maze2d task
+    episodes: int = 20  # episodes per policy
+    seed: int = 0  # first episode's reset seed
+
+
+DataCommand = (
+    Annotated[Generate, tyro.conf.subcommand("generate")]
+    | Annotated[Reference, tyro.conf.subcommand("reference")]
+)
+
+
+@dataclass
+class EvalOptions:
+    episodes: int = 150  # evaluation episodes (the paper: 150 seeds)
+    parallel: int = 50  # environments stepped together (one planner call for all)
+    seed: int = 0  # episode i is reset with seed + i
+    plot: bool = True  # draw maze pictures of a few episodes (mazes only)
+
+
+def tasks_command() -> None:
+    """Print the task registry: planning settings and D4RL references per task."""
+    from stp.tasks import TASKS
+
+    print("| task | env | H | M | K | C | episode | ref min | ref max | data |")
+    print("| --- | --- | --- | --- | --- | --- | --- | --- | --- | --- |")
+    for t in TASKS.values():
+        data = "generated" if t.generator else (t.minari_id or t.d4rl_name)
+        print(
+            f"| {t.name} | {t.env_id} | {t.horizon} | {t.stride} | {t.sampling_steps} | "
+            f"{t.candidates} | {t.episode_length} | {t.ref_min_score:g} | "
+            f"{t.ref_max_score:g} | {data} |"
+        )
+
+
+def data_command(command: tyro.conf.OmitArgPrefixes[DataCommand]) -> None:
+    """Generate datasets or measure reference returns."""
+    from stp.tasks import get_task
+
+    task = get_task(command.task)
+    if isinstance(command, Generate):
+        from stp.data.sources import generate_dataset
+
+        tick = time.perf_counter()
+        path = generate_dataset(task, command.num_steps, command.seed, command.data_dir)
+        print(f"wrote {path} in {time.perf_counter() - tick:.1f} s")
+        return
+    from stp.evaluation.references import reference_returns
+    from stp.evaluation.scores import format_table
+
+    results = reference_returns(task, command.episodes, command.seed)
+    print(format_table(list(results.items())))
+
+
+def train_command(
+    config: Annotated[TrainConfig, tyro.conf.arg(name="")] = TrainConfig(),  # noqa: B008
+    resume: Path | None = None,
+) -> Path:
+    """Train the shortcut planner, critic and inverse dynamics of TASK in one stage.
+
+    With --resume RUN_DIR the run's saved config is used and TASK is ignored.
+    """
+    from stp.training.trainer import train
+
+    run_dir = train(config, resume=resume)
+    print(f"run directory: {run_dir}")
+    return run_dir
+
+
+def evaluate_command(
+    run_dir: tyro.conf.Positional[Path],
+    planner: Annotated[PlannerConfig, tyro.conf.arg(name="")] = PlannerConfig(),  # noqa: B008
+    options: Annotated[EvalOptions, tyro.conf.arg(name="")] = EvalOptions(),  # noqa: B008
+) -> None:
+    """Evaluate a run: D4RL-normalised score (mean ± s.e.), returns, success rate."""
+    from stp.evaluation.evaluate import evaluate_run
+    from stp.evaluation.scores import format_table
+
+    summary, out = evaluate_run(
+        run_dir, planner, options.episodes, options.seed, options.parallel, plot=options.plot
+    )
+    print(format_table([(out.stem, summary)]))
+    print(f"results: {out}")
+
+
+def run_command(
+    config: Annotated[TrainConfig, tyro.conf.arg(name="")] = TrainConfig(),  # noqa: B008
+    planner: Annotated[PlannerConfig, tyro.conf.arg(prefix_name=True)] = PlannerConfig(),  # noqa: B008
+    evaluation: EvalOptions = EvalOptions(episodes=50),  # noqa: B008
+) -> None:
+    """The main job: generate data if absent, train, evaluate, print the score table.
+
+    It evaluates 50 episodes by default so that it finishes in minutes on a CPU; pass
+    --evaluation.episodes 150 for the paper's protocol. An interrupted run resumes.
+    """
+    from stp.evaluation.evaluate import evaluate_run
+    from stp.evaluation.scores import format_table
+    from stp.training.run_dir import RunPaths
+    from stp.training.trainer import resolve_config, train
+
+    tick = time.perf_counter()
+    config = resolve_config(config)
+    paths = RunPaths(Path(config.run_dir))  # type: ignore[arg-type]
+    resume = paths.root if paths.last.exists() else None
+    run_dir = train(config, resume=resume)
+    trained = time.perf_counter()
+    summary, out = evaluate_run(
+        run_dir,
+        planner,
+        evaluation.episodes,
+        evaluation.seed,
+        evaluation.parallel,
+        plot=evaluation.plot,
+    )
+    done = time.perf_counter()
+    print(format_table([(out.stem, summary)]))
+    print(f"run directory: {run_dir} (results: {out})")
+    print(f"wall time: train {trained - tick:.0f} s, evaluate {done - trained:.0f} s")
+
+
+def main(argv: list[str] | None = None) -> None:
+    from stp.data.episodes import DatasetError
+    from stp.training.checkpoint import CheckpointError
+
+    try:
+        tyro.extras.subcommand_cli_from_dict(
+            {
+                "tasks": tasks_command,
+                "data": data_command,
+                "train": train_command,
+                "evaluate": evaluate_command,
+                "run": run_command,
+            },
+            prog="stp",
+            args=argv,
+            config=(tyro.conf.OmitSubcommandPrefixes,),
+        )
+    except (DatasetError, CheckpointError, FileExistsError, FileNotFoundError, ValueError) as error:
+        print(f"stp: error: {error}", file=sys.stderr)
+        raise SystemExit(2) from None
+
+
+if __name__ == "__main__":
+    main()

@@ -1,0 +1,61 @@
+"""`stp evaluate`: score a run directory and write results (JSON, pictures) into it."""
+
+from __future__ import annotations
+
+import json
+from pathlib import Path
+
+from stp.envs.maze import MAZE_LAYOUTS
+from stp.evaluation.plots import plot_rollouts
+from stp.evaluation.rollout import rollout
+from stp.evaluation.scores import ScoreSummary, summarize
+from stp.planning.planner import PlannerConfig
+from stp.training.run_dir import load_run
+
+
+def variant_label(config: PlannerConfig, steps: int, candidates: int) -> str:
+    """A file-name-safe name of the planner settings, e.g. K3-C30-warm-fea5."""
+    label = f"K{steps}-C{candidates}-{'warm' if config.warm_start else 'nowarm'}"
+    return label + (f"-fea{config.feasibility_weight:g}" if config.feasibility else "-nofea")
+
+
+def evaluate_run(
+    run_dir: Path,
+    planner: PlannerConfig,
+    episodes: int = 150,
+    seed: int = 0,
+    parallel: int = 50,
+    plot: bool = True,
+    progress: bool = True,
+) -> tuple[ScoreSummary, Path]:
+    """Evaluate `run_dir`'s last checkpoint; returns the summary and the JSON file written."""
+    run = load_run(Path(run_dir))
+    steps = planner.sampling_steps or run.task.sampling_steps
+    candidates = planner.candidates or run.task.candidates
+    label = variant_label(planner, steps, candidates)
+    record = (0, run.task.episode_length // 4) if plot else ()
+    result = rollout(run, planner, episodes, seed, parallel, record, progress=progress)
+    summary = summarize(run.task, result.returns, result.successes)
+    out_dir = Path(run_dir) / "eval"
+    out_dir.mkdir(parents=True, exist_ok=True)
+    out = out_dir / f"{label}.json"
+    payload = {
+        **summary.to_dict(),
+        "protocol": "D4RL: normalised plain sum of rewards per episode",
+        "planner": {**planner.__dict__, "sampling_steps": steps, "candidates": candidates},
+        "train_step": run.step,
+        "seed": seed,
+        "returns": result.returns.tolist(),
+        "seconds_per_planner_call": result.plan_seconds / max(result.plan_calls, 1),
+        "environments_per_call": min(parallel, episodes),
+    }
+    out.write_text(json.dumps(payload, indent=2) + "\n")
+    if plot and run.task.domain == "maze2d" and run.task.maze:
+        plot_rollouts(
+            MAZE_LAYOUTS[run.task.maze],
+            result.paths,
+            result.recorded,
+            f"{run.task.name} {label}: {summary.score_mean:.1f}",
+            out.with_suffix(".png"),
+        )
+    return summary, out

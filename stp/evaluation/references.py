@@ -1,0 +1,41 @@
+"""Returns of the waypoint expert and a random policy, to check D4RL's reference scores.
+
+D4RL normalises maze2d by a random policy (0) and its waypoint expert (100). Running
+both here on our environment shows how far our scores can be compared with D4RL's.
+"""
+
+from __future__ import annotations
+
+import numpy as np
+
+from stp.data.generate.maze import WaypointController
+from stp.envs.maze import MAZE_LAYOUTS
+from stp.evaluation.scores import ScoreSummary, summarize
+from stp.tasks import TaskSpec
+
+
+def reference_returns(task: TaskSpec, episodes: int, seed: int = 0) -> dict[str, ScoreSummary]:
+    """{"expert": ..., "random": ...} over `episodes` evaluation episodes each."""
+    if task.domain != "maze2d" or task.maze is None:
+        raise ValueError(f"{task.name}: reference policies exist for the maze2d tasks only")
+    layout = MAZE_LAYOUTS[task.maze]
+    results: dict[str, ScoreSummary] = {}
+    for policy in ("expert", "random"):
+        rng = np.random.default_rng(seed)
+        returns, successes = np.zeros(episodes), np.zeros(episodes, dtype=bool)
+        for e in range(episodes):
+            env = task.make_env()
+            obs, _ = env.reset(seed=seed + e)
+            controller = WaypointController(layout, rng)
+            controller.set_target(obs[:2], layout.goal_cell)
+            for _ in range(task.episode_length):
+                if policy == "expert":
+                    action, _ = controller.action(obs[:2], obs[2:])
+                else:
+                    action = rng.uniform(env.action_space.low, env.action_space.high)
+                obs, reward, _, _, _ = env.step(action)
+                returns[e] += reward
+                successes[e] |= reward > 0
+            env.close()
+        results[policy] = summarize(task, returns, successes)
+    return results

@@ -1,0 +1,1 @@
+"""Turning a trained run into actions: shortcut sampling, scoring, action extraction."""

@@ -1,0 +1,103 @@
+"""Algorithm 1's planning step, batched over environments and candidates.
+
+For N environments at once: sample C candidate plans each (one network call per
+shortcut step for all N x C plans), score them with the critic minus lambda_fea times
+the feasibility penalty, keep the best plan per environment and read the action off its
+first stride with the inverse dynamics model. The selected plan warm-starts the next
+step. It is reused as it is, not shifted: its tokens are M environment steps apart, so
+shifting by one token would skip M - 1 steps; token 0 is replaced by the new state.
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass
+
+import numpy as np
+import torch
+
+from stp.envs.maze import MAZE_LAYOUTS, feasibility_penalty
+from stp.planning.sampler import sample_plans, warm_start
+from stp.training.run_dir import TrainedRun
+
+
+@dataclass
+class PlannerConfig:
+    sampling_steps: int | None = None  # K; default: the task's (3, or 2 for AntMaze)
+    candidates: int | None = None  # C; default: the task's (30)
+    warm_start: bool = True  # warm-start from the previous selected plan
+    warm_start_t: float = 0.3  # signal level of the warm start
+    feasibility: bool = True  # subtract the wall penalty (mazes only)
+    feasibility_weight: float = 5.0  # lambda_fea
+    noise_seed: int = 0  # seed of the sampling noise
+
+
+@dataclass
+class PlanStep:
+    """What one planning step decided, for N environments (unnormalised states)."""
+
+    actions: np.ndarray  # (N, act_dim)
+    candidates: np.ndarray  # (N, C, H, obs_dim)
+    scores: np.ndarray  # (N, C)
+    best: np.ndarray  # (N,) index of the selected candidate
+
+
+class STPPlanner:
+    def __init__(
+        self,
+        run: TrainedRun,
+        config: PlannerConfig,
+        action_low: np.ndarray,
+        action_high: np.ndarray,
+    ):
+        self.run = run
+        self.config = config
+        self.steps = config.sampling_steps or run.task.sampling_steps
+        self.candidates = config.candidates or run.task.candidates
+        self.model = run.networks.sampling_planner
+        self.step_conditioned = run.config.objective.lambda_sc > 0
+        layout = MAZE_LAYOUTS.get(run.task.maze or "") if run.task.domain == "maze2d" else None
+        self.layout = layout if config.feasibility else None
+        self.action_low = torch.as_tensor(action_low, dtype=torch.float32)
+        self.action_high = torch.as_tensor(action_high, dtype=torch.float32)
+        self.generator = torch.Generator().manual_seed(config.noise_seed)
+        self.previous: torch.Tensor | None = None  # (N, H, D) selected plans, normalised
+
+    def reset(self) -> None:
+        """Forget the previous plans (new episodes start from noise)."""
+        self.previous = None
+
+    @torch.inference_mode()
+    def act(self, observations: np.ndarray) -> PlanStep:
+        """observations (N, obs_dim) -> actions and the plans behind them."""
+        n, c, h = len(observations), self.candidates, self.run.horizon
+        state = self.run.normalizer.normalize(torch.as_tensor(observations, dtype=torch.float32))
+        state_c = state.repeat_interleave(c, dim=0)  # (N*C, D)
+        noise = torch.randn((n * c, h, state.shape[1]), generator=self.generator)
+        if self.config.warm_start and self.previous is not None:
+            x_start = warm_start(
+                self.previous.repeat_interleave(c, dim=0), noise, self.config.warm_start_t
+            )
+            t_start = self.config.warm_start_t
+        else:
+            x_start, t_start = noise, 0.0
+        plans = sample_plans(
+            self.model, state_c, x_start, self.steps, t_start, self.step_conditioned
+        )
+        scores = self.run.networks.critic(plans).view(n, c)
+        plans_raw = self.run.normalizer.unnormalize(plans).view(n, c, h, -1)
+        if self.layout is not None:
+            penalty = feasibility_penalty(self.layout, plans_raw[..., :2].numpy())
+            scores = scores - self.config.feasibility_weight * torch.as_tensor(
+                penalty, dtype=scores.dtype
+            )
+        best = scores.argmax(dim=1)  # (N,)
+        chosen = plans.view(n, c, h, -1)[torch.arange(n), best]  # (N, H, D)
+        actions = self.run.networks.inverse_dynamics(chosen[:, 0], chosen[:, 1])
+        actions = torch.clamp(actions, self.action_low, self.action_high)
+        self.previous = chosen
+        return PlanStep(
+            actions=actions.numpy().astype(np.float64),
+            candidates=plans_raw.numpy(),
+            scores=scores.numpy(),
+            best=best.numpy(),
+        )

@@ -1,0 +1,41 @@
+"""The command line: subcommands listed, bad input refused with one line."""
+
+from __future__ import annotations
+
+import subprocess
+import sys
+
+import pytest
+
+from stp.cli import main
+
+
+def test_help_lists_every_subcommand():
+    result = subprocess.run(
+        [sys.executable, "-m", "stp.cli", "--help"], capture_output=True, text=True, check=True
+    )
+    for command in ("tasks", "data", "train", "evaluate", "run"):
+        assert command in result.stdout
+
+
+def test_tasks_prints_the_registry(capsys):
+    main(["tasks"])
+    out = capsys.readouterr().out
+    assert "| maze2d-large | PointMaze_Large-v3 | 32 | 15 | 3 | 30 | 800 |" in out
+    assert "antmaze-large-diverse" in out and "relocate-expert" in out
+
+
+@pytest.mark.parametrize(
+    "argv, message",
+    [
+        (["data", "generate", "maze2d-nowhere"], "unknown task 'maze2d-nowhere'"),
+        (["data", "generate", "hopper-medium"], "maze2d tasks only"),
+        (["evaluate", "/nonexistent/run"], "not a run directory"),
+    ],
+)
+def test_bad_input_is_one_line_error(argv, message, capsys):
+    with pytest.raises(SystemExit) as exit_info:
+        main(argv)
+    assert exit_info.value.code == 2
+    err = capsys.readouterr().err.strip()
+    assert message in err and len(err.splitlines()) == 1

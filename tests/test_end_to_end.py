@@ -1,0 +1,47 @@
+"""Tiny data -> training -> evaluation, through the same functions the CLI calls."""
+
+from __future__ import annotations
+
+import json
+
+import numpy as np
+
+from stp.cli import main
+from stp.evaluation.evaluate import evaluate_run
+from stp.planning.planner import PlannerConfig
+from stp.training.config import TrainConfig
+from stp.training.trainer import train
+
+
+def test_train_then_evaluate_is_reproducible(tiny_config: TrainConfig):
+    run_dir = train(tiny_config, progress=False)
+    planner = PlannerConfig(candidates=4)
+    first, out = evaluate_run(run_dir, planner, episodes=3, parallel=2, progress=False)
+    saved = json.loads(out.read_text())
+    assert out.name == "K3-C4-warm-fea5.json"
+    assert saved["episodes"] == 3 and len(saved["returns"]) == 3
+    assert saved["protocol"].startswith("D4RL")
+    assert out.with_suffix(".png").is_file()
+    second, _ = evaluate_run(run_dir, planner, episodes=3, parallel=2, progress=False)
+    assert first == second
+    # A score is the D4RL normalisation of the plain return.
+    returns = np.array(saved["returns"])
+    expected = 100 * (returns - 23.85) / (161.86 - 23.85)
+    assert np.isclose(first.score_mean, expected.mean())
+
+
+def test_cli_train_and_evaluate(tiny_config: TrainConfig, capsys):
+    # Model sizes are not CLI flags; the cpu preset at H=4 keeps this fast enough.
+    run_dir = tiny_config.run_dir
+    main([
+        "train", "maze2d-umaze", "--steps", "3", "--batch-size", "8", "--horizon", "4",
+        "--stride", "5", "--run-dir", str(run_dir),
+        "--data.num-steps", str(tiny_config.data.num_steps),
+        "--data.data-dir", str(tiny_config.data.data_dir),
+    ])  # fmt: skip
+    main([
+        "evaluate", str(run_dir), "--episodes", "1", "--candidates", "2",
+        "--sampling-steps", "1", "--no-warm-start", "--no-feasibility", "--no-plot",
+    ])  # fmt: skip
+    out = capsys.readouterr().out
+    assert "K1-C2-nowarm-nofea" in out and "maze2d-umaze" in out

@@ -1,0 +1,126 @@
+"""Training: logs and checkpoints, resume after kill -9, refusals, divergence."""
+
+from __future__ import annotations
+
+import csv
+import json
+import signal
+import subprocess
+import sys
+import time
+from pathlib import Path
+
+import pytest
+import torch
+
+from stp.training import trainer
+from stp.training.checkpoint import CheckpointError, load_checkpoint
+from stp.training.config import TrainConfig, config_to_dict
+from stp.training.run_dir import RunPaths, load_run, read_config
+from stp.training.trainer import TrainingDiverged, train
+
+
+def read_log(run_dir: Path) -> list[dict[str, str]]:
+    with open(RunPaths(run_dir).log_csv) as f:
+        return list(csv.DictReader(f))
+
+
+def test_run_directory_holds_config_statistics_checkpoints_and_logs(tiny_config: TrainConfig):
+    run_dir = train(tiny_config, progress=False)
+    paths = RunPaths(run_dir)
+    assert read_config(run_dir).steps == 30
+    stats = json.loads(paths.statistics.read_text())
+    assert len(stats["normalizer"]["mean"]) == 4
+    assert paths.last.is_file() and paths.periodic(10).is_file() and paths.periodic(30).is_file()
+    assert [int(r["step"]) for r in read_log(run_dir)] == [5, 10, 15, 20, 25, 30]
+    assert any(paths.tensorboard.iterdir())
+    run = load_run(run_dir)
+    assert run.step == 30 and run.horizon == 8 and run.stride == 5
+
+
+def test_refuses_to_overwrite_an_existing_run(tiny_config: TrainConfig):
+    train(tiny_config, progress=False)
+    before = RunPaths(tiny_config.run_dir).last.read_bytes()
+    with pytest.raises(FileExistsError, match="--resume"):
+        train(tiny_config, progress=False)
+    assert RunPaths(tiny_config.run_dir).last.read_bytes() == before
+
+
+def test_resume_after_kill_matches_an_uninterrupted_run(tiny_config: TrainConfig, tmp_path: Path):
+    """kill -9 a training process mid-run, resume it, compare with a clean run."""
+    reference = train(
+        TrainConfig(**{**tiny_config.__dict__, "run_dir": tmp_path / "ref", "steps": 400}),
+        progress=False,
+    )
+    killed = tmp_path / "killed"
+    config_file = tmp_path / "killed.json"
+    config = TrainConfig(**{**tiny_config.__dict__, "run_dir": killed, "steps": 400})
+    config_file.write_text(json.dumps(config_to_dict(config)))
+    script = (
+        "import json, sys; from stp.training.config import config_from_dict; "
+        "from stp.training.trainer import train; "
+        "train(config_from_dict(json.load(open(sys.argv[1]))), progress=False)"
+    )
+    process = subprocess.Popen(
+        [sys.executable, "-c", script, str(config_file)],
+        stdout=subprocess.DEVNULL,
+        stderr=subprocess.PIPE,
+    )
+    last = RunPaths(killed).last
+    deadline = time.time() + 120
+    while time.time() < deadline:
+        if last.exists() and 20 <= load_checkpoint(last)["meta"]["step"] < 400:
+            break
+        if process.poll() is not None:
+            pytest.fail(process.stderr.read().decode())
+        time.sleep(0.05)
+    process.send_signal(signal.SIGKILL)
+    process.wait()
+    interrupted_at = load_checkpoint(last)["meta"]["step"]
+    assert interrupted_at < 400
+    assert not list(last.parent.glob(".*.tmp"))  # no half-written checkpoint survives
+    train(resume=killed, progress=False)
+    ref_rows = {r["step"]: r for r in read_log(reference)}
+    resumed_rows = {r["step"]: r for r in read_log(killed)}
+    assert resumed_rows["400"]
+    for key in ("loss_fm", "loss_sc", "loss_critic", "loss_id"):
+        assert float(resumed_rows["400"][key]) == pytest.approx(
+            float(ref_rows["400"][key]), rel=1e-4, abs=1e-6
+        )
+    ref_state = load_checkpoint(RunPaths(reference).last)["networks"]
+    new_state = load_checkpoint(last)["networks"]
+    for name, tensor in ref_state.items():
+        torch.testing.assert_close(new_state[name], tensor, rtol=1e-4, atol=1e-5)
+
+
+def test_checkpoint_of_another_task_or_shape_is_refused(tiny_config: TrainConfig):
+    run_dir = train(tiny_config, progress=False)
+    paths = RunPaths(run_dir)
+    payload = load_checkpoint(paths.last)
+    payload["meta"]["horizon"] = 99
+    torch.save(payload, paths.last)
+    with pytest.raises(CheckpointError, match="H=99"):
+        train(resume=run_dir, progress=False)
+    payload["meta"]["task"] = "maze2d-large"
+    torch.save(payload, paths.last)
+    with pytest.raises(CheckpointError, match="maze2d-large"):
+        train(resume=run_dir, progress=False)
+
+
+def test_nan_loss_stops_training_and_keeps_the_last_good_checkpoint(
+    tiny_config: TrainConfig, monkeypatch: pytest.MonkeyPatch
+):
+    real_loss = trainer.shortcut_loss
+    calls = {"n": 0}
+
+    def poisoned(prediction, targets, lambda_sc):
+        calls["n"] += 1
+        loss, terms = real_loss(prediction, targets, lambda_sc)
+        return (loss * float("nan") if calls["n"] == 15 else loss), terms
+
+    monkeypatch.setattr(trainer, "shortcut_loss", poisoned)
+    with pytest.raises(TrainingDiverged, match="step 14"):
+        train(tiny_config, progress=False)
+    payload = load_checkpoint(RunPaths(tiny_config.run_dir).last)
+    assert payload["meta"]["step"] == 10
+    assert all(torch.isfinite(t).all() for t in payload["networks"].values())
