@@ -30,7 +30,7 @@ class ShortcutObjectiveConfig:
     lambda_sc: float = 1.0  # weight of the self-consistency term; 0 gives plain flow matching
     bootstrap_fraction: float = 0.25  # share of the batch given bootstrap (2d) targets
     step_sampling: Literal["loguniform", "dyadic", "dyadic+thirds"] = "loguniform"  # see doc
-    min_step: float = 1.0 / 128  # smallest half step d used for bootstrap targets
+    min_step: float = 1.0 / 128  # smallest half step d (the thirds family reaches min_step/3)
     target_clip: float = 4.0  # bootstrap targets are clipped to [-clip, clip]
     ema_targets: bool = True  # compute bootstrap targets with the EMA network
 

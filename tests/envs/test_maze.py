@@ -4,13 +4,10 @@ from __future__ import annotations
 
 import numpy as np
 import pytest
+from gymnasium_robotics.envs.maze.point_maze import PointMazeEnv
 
 from stp.envs.maze import D4RL_GOAL_RADIUS, MAZE_LAYOUTS, MazeLayout, feasibility_penalty
 from stp.tasks import get_task
-
-pytest.importorskip("gymnasium_robotics")
-
-from gymnasium_robotics.envs.maze.point_maze import PointMazeEnv
 
 LAYOUTS = sorted(MAZE_LAYOUTS)
 

@@ -1,0 +1,263 @@
+"""K-step sampling, warm starts and the batched planning step (selection and actions)."""
+
+import numpy as np
+import pytest
+import torch
+from torch import nn
+
+import stp.planning.planner as planner_module
+from stp.data.windows import Normalizer, ReturnScaler
+from stp.models.networks import STPNetworks
+from stp.planning.planner import PlannerConfig, STPPlanner
+from stp.planning.sampler import sample_plans, warm_start
+from stp.tasks import get_task
+from stp.training.config import ModelConfig, TrainConfig
+from stp.training.run_dir import TrainedRun
+
+OBS, ACT, HORIZON = 4, 2, 4
+
+
+# --- sampler ---------------------------------------------------------------------------
+
+
+def test_warm_start_mixes_noise_and_previous_plan():
+    g = torch.Generator().manual_seed(0)
+    prev, noise = torch.randn(3, 5, 2, generator=g), torch.randn(3, 5, 2, generator=g)
+    torch.testing.assert_close(warm_start(prev, noise, 0.3), 0.7 * noise + 0.3 * prev)
+
+
+class RecordingModel:
+    """A fake shortcut model: constant velocity 1, recording every call's t and d."""
+
+    def __init__(self):
+        self.calls: list[tuple[torch.Tensor, torch.Tensor]] = []
+
+    def __call__(self, x, t, d, state):
+        self.calls.append((t.clone(), d.clone()))
+        return torch.ones_like(x)
+
+
+@pytest.mark.parametrize("steps,t_start", [(1, 0.0), (3, 0.0), (3, 0.3), (2, 0.5)])
+@pytest.mark.parametrize("condition_on_step", [True, False])
+def test_sample_plans_steps(steps, t_start, condition_on_step):
+    g = torch.Generator().manual_seed(1)
+    state, x_start = torch.randn(6, 3, generator=g), torch.randn(6, 5, 3, generator=g)
+    model = RecordingModel()
+    plans = sample_plans(model, state, x_start, steps, t_start, condition_on_step)
+    assert torch.equal(plans[:, 0], state)
+    # Constant velocity 1 over a total time 1 - t_start.
+    torch.testing.assert_close(plans[:, 1:], x_start[:, 1:] + (1 - t_start))
+    assert len(model.calls) == steps
+    d = (1 - t_start) / steps
+    for i, (t, d_cond) in enumerate(model.calls):
+        torch.testing.assert_close(t, torch.full((6,), t_start + i * d))
+        torch.testing.assert_close(d_cond, torch.full((6,), d if condition_on_step else 0.0))
+
+
+def test_sample_plans_rejects_zero_steps():
+    with pytest.raises(ValueError):
+        sample_plans(RecordingModel(), torch.zeros(1, 2), torch.zeros(1, 3, 2), 0)
+
+
+# --- planner ---------------------------------------------------------------------------
+
+
+def make_run(seed: int = 0) -> TrainedRun:
+    torch.manual_seed(seed)
+    model = ModelConfig(hidden=16, depth=1, heads=2, critic_hidden=16, id_hidden=16)
+    networks = STPNetworks(OBS, ACT, HORIZON, model, relative_xy=True).eval()
+    return TrainedRun(
+        task=get_task("maze2d-umaze"),
+        config=TrainConfig(model=model),
+        networks=networks,
+        normalizer=Normalizer(np.zeros(OBS, np.float32), np.ones(OBS, np.float32)),
+        return_scaler=ReturnScaler(-1.0, 1.0),
+        horizon=HORIZON,
+        stride=15,
+        step=0,
+    )
+
+
+def umaze_xy(row: int, col: int) -> list[float]:
+    return [col + 0.5 - 2.5, 2.5 - 0.5 - row]
+
+
+def obs_at(row: int, col: int, vx: float = 0.0, vy: float = 0.0) -> list[float]:
+    """An observation (x, y, vx, vy) at the centre of umaze cell (row, col)."""
+    return [*umaze_xy(row, col), vx, vy]
+
+
+# From (3, 1) towards the goal (1, 1): around the U, or straight through the wall row 2.
+AROUND = [(3, 1), (3, 2), (3, 3), (2, 3)]  # all free
+THROUGH = [(3, 1), (2, 1), (2, 2), (1, 1)]  # (2, 1) and (2, 2) are walls: penalty 2
+
+
+def hand_plan(cells, value: float) -> list[list[float]]:
+    """A plan over cell centres; its last token's vy carries the fake critic's score."""
+    plan = [obs_at(r, c) for r, c in cells]
+    plan[-1][3] = value
+    return plan
+
+
+class LastVyCritic(nn.Module):
+    def forward(self, plans):
+        return plans[..., -1, 3]
+
+
+class ScaledDisplacement(nn.Module):
+    """Fake inverse dynamics: 10 x the planned xy displacement, recording its inputs."""
+
+    def __init__(self):
+        super().__init__()
+        self.inputs: list[tuple[torch.Tensor, torch.Tensor]] = []
+
+    def forward(self, state, next_state):
+        self.inputs.append((state.clone(), next_state.clone()))
+        return 10.0 * (next_state - state)[:, :2]
+
+
+class FakeSampler:
+    """Stands in for `sample_plans` in the planner: returns fixed plans, records calls."""
+
+    def __init__(self, plans: torch.Tensor):
+        self.plans = plans
+        self.calls: list[dict] = []
+
+    def __call__(self, model, state, x_start, steps, t_start=0.0, condition_on_step=True):
+        self.calls.append(
+            dict(state=state.clone(), x_start=x_start.clone(), steps=steps, t_start=t_start)
+        )
+        self.calls[-1]["condition_on_step"] = condition_on_step
+        plans = self.plans.clone()
+        plans[:, 0] = state
+        return plans
+
+
+START = np.array([obs_at(3, 1)], dtype=np.float32)
+
+
+def wall_case_planner(monkeypatch, feasibility: bool, **config):
+    """N = 2 environments at (3, 1), C = 2: env 0 sees [through, around], env 1 the reverse.
+
+    The critic prefers the plan through the wall (1.0 against 0.5)."""
+    run = make_run()
+    run.networks.critic = LastVyCritic()
+    run.networks.inverse_dynamics = ScaledDisplacement()
+    through, around = hand_plan(THROUGH, 1.0), hand_plan(AROUND, 0.5)
+    plans = torch.tensor([through, around, around, through], dtype=torch.float32)
+    sampler = FakeSampler(plans)
+    monkeypatch.setattr(planner_module, "sample_plans", sampler)
+    cfg = PlannerConfig(candidates=2, feasibility=feasibility, **config)
+    planner = STPPlanner(run, cfg, -np.ones(ACT), np.ones(ACT))
+    return planner, sampler, run
+
+
+@pytest.mark.parametrize("feasibility", [True, False])
+def test_feasibility_penalty_flips_the_choice(monkeypatch, feasibility):
+    planner, _, run = wall_case_planner(monkeypatch, feasibility)
+    step = planner.act(np.repeat(START, 2, axis=0))
+    assert step.candidates.shape == (2, 2, HORIZON, OBS)
+    if feasibility:
+        # critic - 5 * penalty: through = 1 - 5 * 2 = -9, around = 0.5.
+        np.testing.assert_allclose(step.scores, [[-9.0, 0.5], [0.5, -9.0]])
+        assert step.best.tolist() == [1, 0]  # around the U
+    else:
+        np.testing.assert_allclose(step.scores, [[1.0, 0.5], [0.5, 1.0]])
+        assert step.best.tolist() == [0, 1]  # through the wall
+    chosen = step.candidates[np.arange(2), step.best]
+    expected_cells = AROUND if feasibility else THROUGH
+    for plan in chosen:
+        np.testing.assert_allclose(plan[:, :2], [umaze_xy(r, c) for r, c in expected_cells])
+
+    # Actions: inverse dynamics on (best[:, 0], best[:, 1]), clipped to [-1, 1].
+    ((state, next_state),) = run.networks.inverse_dynamics.inputs
+    np.testing.assert_allclose(state.numpy(), chosen[:, 0])
+    np.testing.assert_allclose(next_state.numpy(), chosen[:, 1])
+    raw = 10.0 * (chosen[:, 1, :2] - chosen[:, 0, :2])
+    assert np.abs(raw).max() > 1.0  # the clip matters here
+    np.testing.assert_allclose(step.actions, np.clip(raw, -1.0, 1.0))
+    assert step.actions.dtype == np.float64
+
+
+def test_no_penalty_outside_maze2d(monkeypatch):
+    planner, _, _ = wall_case_planner(monkeypatch, True)
+    assert planner.layout is not None
+    planner.run.task = get_task("hopper-medium")
+    assert STPPlanner(planner.run, PlannerConfig(), -np.ones(ACT), np.ones(ACT)).layout is None
+
+
+def test_batched_shapes_with_real_networks():
+    run = make_run()
+    n, c = 3, 5
+    planner = STPPlanner(
+        run, PlannerConfig(candidates=c, sampling_steps=2), -np.ones(ACT), np.ones(ACT)
+    )
+    obs = np.array([obs_at(1, 1), obs_at(3, 3, 0.1), obs_at(2, 3)])
+    step = planner.act(obs)
+    assert step.actions.shape == (n, ACT)
+    assert step.candidates.shape == (n, c, HORIZON, OBS)
+    assert step.scores.shape == (n, c)
+    assert step.best.shape == (n,)
+    assert ((step.best >= 0) & (step.best < c)).all()
+    assert np.isfinite(step.actions).all() and (np.abs(step.actions) <= 1).all()
+    # Every candidate starts at its environment's observation.
+    np.testing.assert_allclose(step.candidates[:, :, 0], np.repeat(obs[:, None], c, 1), atol=1e-6)
+    np.testing.assert_array_equal(step.best, step.scores.argmax(axis=1))
+    assert planner.previous.shape == (n, HORIZON, OBS)
+
+
+def twin_noise(seed: int, shape, draws: int) -> list[torch.Tensor]:
+    """The planner's noise stream: one randn of `shape` per act() from Generator(seed)."""
+    g = torch.Generator().manual_seed(seed)
+    return [torch.randn(shape, generator=g) for _ in range(draws)]
+
+
+@pytest.mark.parametrize("use_warm_start", [True, False])
+def test_second_act_warm_starts_from_the_selected_plan(monkeypatch, use_warm_start):
+    planner, sampler, _ = wall_case_planner(monkeypatch, True, warm_start=use_warm_start)
+    obs = np.repeat(START, 2, axis=0)
+    first = planner.act(obs)
+    second_obs = obs + np.array([0.05, 0.02, 0.0, 0.0], dtype=np.float32)
+    planner.act(second_obs)
+    planner.reset()
+    planner.act(obs)
+
+    noise = twin_noise(0, (4, HORIZON, OBS), 3)
+    c0, c1, c2 = sampler.calls
+    assert c0["t_start"] == 0.0 and c2["t_start"] == 0.0  # from noise; reset() forgets
+    torch.testing.assert_close(c0["x_start"], noise[0])
+    torch.testing.assert_close(c2["x_start"], noise[2])
+    assert all(c["steps"] == 3 and c["condition_on_step"] for c in sampler.calls)
+    torch.testing.assert_close(c1["state"], torch.as_tensor(second_obs).repeat_interleave(2, dim=0))
+    if use_warm_start:
+        assert c1["t_start"] == pytest.approx(0.3)
+        chosen = torch.as_tensor(first.candidates[np.arange(2), first.best])
+        expected = 0.7 * noise[1] + 0.3 * chosen.repeat_interleave(2, dim=0)
+        torch.testing.assert_close(c1["x_start"], expected)
+    else:
+        assert c1["t_start"] == 0.0
+        torch.testing.assert_close(c1["x_start"], noise[1])
+
+
+def test_flow_matching_run_samples_without_step_conditioning(monkeypatch):
+    _, sampler, run = wall_case_planner(monkeypatch, True)
+    run.config.objective.lambda_sc = 0.0
+    fm_planner = STPPlanner(run, PlannerConfig(candidates=2), -np.ones(ACT), np.ones(ACT))
+    fm_planner.act(np.repeat(START, 2, axis=0))
+    assert sampler.calls[-1]["condition_on_step"] is False
+
+
+def test_same_noise_seed_gives_identical_actions():
+    run = make_run()
+    obs = np.array([obs_at(1, 2), obs_at(3, 2)], dtype=np.float32)
+
+    def rollout(seed: int) -> list[np.ndarray]:
+        planner = STPPlanner(
+            run, PlannerConfig(candidates=4, noise_seed=seed), -np.ones(ACT), np.ones(ACT)
+        )
+        return [planner.act(obs).actions for _ in range(2)]
+
+    a, b, other = rollout(7), rollout(7), rollout(8)
+    for x, y in zip(a, b, strict=True):
+        np.testing.assert_array_equal(x, y)
+    assert not np.allclose(a[0], other[0])
