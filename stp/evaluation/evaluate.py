@@ -2,6 +2,7 @@
 
 from __future__ import annotations
 
+import dataclasses
 import json
 from pathlib import Path
 
@@ -9,7 +10,7 @@ from stp.envs.maze import MAZE_LAYOUTS
 from stp.evaluation.plots import plot_rollouts
 from stp.evaluation.rollout import rollout
 from stp.evaluation.scores import ScoreSummary, summarize
-from stp.planning.planner import PlannerConfig
+from stp.planning.planner import PlannerConfig, STPPlanner
 from stp.training.run_dir import load_run
 
 
@@ -34,7 +35,13 @@ def evaluate_run(
     candidates = planner.candidates or run.task.candidates
     label = variant_label(planner, steps, candidates)
     record = (0, run.task.episode_length // 4) if plot else ()
-    result = rollout(run, planner, episodes, seed, parallel, record, progress=progress)
+
+    def make_planner(first: int, action_space) -> STPPlanner:
+        # Each batch of episodes draws its own noise stream (seeded by its first episode).
+        config = dataclasses.replace(planner, noise_seed=planner.noise_seed + first)
+        return STPPlanner(run, config, action_space.low, action_space.high)
+
+    result = rollout(run.task, make_planner, episodes, seed, parallel, record, progress=progress)
     summary = summarize(run.task, result.returns, result.successes)
     out_dir = Path(run_dir) / "eval"
     out_dir.mkdir(parents=True, exist_ok=True)
@@ -46,7 +53,7 @@ def evaluate_run(
         "train_step": run.step,
         "seed": seed,
         "returns": result.returns.tolist(),
-        "seconds_per_planner_call": result.plan_seconds / max(result.plan_calls, 1),
+        "seconds_per_planner_call": result.policy_seconds / max(result.policy_calls, 1),
         "environments_per_call": min(parallel, episodes),
     }
     out.write_text(json.dumps(payload, indent=2) + "\n")

@@ -1,17 +1,30 @@
-"""Episodes of the planner in many environments at once (one planner call per step)."""
+"""Episodes of a batched policy in many environments at once (one policy call per step).
+
+Any object with `act(observations (N, obs_dim)) -> step` (where `step.actions` is
+(N, act_dim)) can be rolled out: the STP planner, or a baseline policy, so that every
+method is scored by the same loop and the same episode seeds.
+"""
 
 from __future__ import annotations
 
-import dataclasses
 import time
+from collections.abc import Callable
 from dataclasses import dataclass, field
+from typing import Any, Protocol
 
+import gymnasium as gym
 import numpy as np
 from tqdm import tqdm
 
-from stp.planning.planner import PlannerConfig, PlanStep, STPPlanner
 from stp.tasks import TaskSpec
-from stp.training.run_dir import TrainedRun
+
+
+class BatchedPolicy(Protocol):
+    def act(self, observations: np.ndarray) -> Any: ...
+
+
+# (index of the first episode of the batch, action space) -> a fresh policy for the batch
+PolicyFactory = Callable[[int, gym.spaces.Box], BatchedPolicy]
 
 
 @dataclass
@@ -19,14 +32,14 @@ class RolloutResult:
     returns: np.ndarray  # (episodes,) plain sum of rewards
     successes: np.ndarray  # (episodes,) bool: any reward earned
     paths: np.ndarray  # (episodes, T + 1, obs_dim) visited states
-    recorded: dict[int, PlanStep] = field(default_factory=dict)  # step -> plans of that step
-    plan_seconds: float = 0.0  # wall time spent in the planner
-    plan_calls: int = 0  # planner calls (one per environment step per batch)
+    recorded: dict[int, Any] = field(default_factory=dict)  # step -> first batch's policy output
+    policy_seconds: float = 0.0  # wall time spent in the policy
+    policy_calls: int = 0  # policy calls (one per environment step per batch)
 
 
 def rollout(
-    run: TrainedRun,
-    planner_config: PlannerConfig,
+    task: TaskSpec,
+    make_policy: PolicyFactory,
     episodes: int,
     seed: int = 0,
     parallel: int = 50,
@@ -34,40 +47,33 @@ def rollout(
     progress: bool = True,
 ) -> RolloutResult:
     """Run `episodes` episodes, `parallel` at a time; episode i is reset with seed + i."""
-    task: TaskSpec = run.task
     returns = np.zeros(episodes)
     successes = np.zeros(episodes, dtype=bool)
     paths: list[np.ndarray] = []
-    recorded: dict[int, PlanStep] = {}
-    plan_seconds, plan_calls = 0.0, 0
-    batches = range(0, episodes, parallel)
+    recorded: dict[int, Any] = {}
+    seconds, calls = 0.0, 0
     bar = tqdm(
         total=episodes * task.episode_length,
         desc=f"evaluate {task.name}",
         disable=not progress,
         unit="step",
     )
-    for first in batches:
+    for first in range(0, episodes, parallel):
         ids = list(range(first, min(first + parallel, episodes)))
-        envs = [task.make_env() for _ in ids]
-        planner = STPPlanner(
-            run,
-            dataclasses.replace(planner_config, noise_seed=planner_config.noise_seed + first),
-            envs[0].action_space.low,
-            envs[0].action_space.high,
-        )
+        envs: list[Any] = [task.make_env() for _ in ids]
+        policy = make_policy(first, envs[0].action_space)
         obs = np.stack([env.reset(seed=seed + i)[0] for env, i in zip(envs, ids, strict=True)])
         path = [obs]
         for step in range(task.episode_length):
             tick = time.perf_counter()
-            plan = planner.act(obs)
-            plan_seconds += time.perf_counter() - tick
-            plan_calls += 1
+            decision = policy.act(obs)
+            seconds += time.perf_counter() - tick
+            calls += 1
             if first == 0 and step in record_steps:
-                recorded[step] = plan
+                recorded[step] = decision
             next_obs = []
             for j, env in enumerate(envs):
-                o, reward, terminated, _, _ = env.step(plan.actions[j])
+                o, reward, terminated, _, _ = env.step(decision.actions[j])
                 returns[ids[j]] += reward
                 successes[ids[j]] |= reward > 0
                 next_obs.append(o)
@@ -82,18 +88,16 @@ def rollout(
             env.close()
         paths.append(np.stack(path, axis=1))
     bar.close()
-    return RolloutResult(
-        returns, successes, np.concatenate(paths), recorded, plan_seconds, plan_calls
-    )
+    return RolloutResult(returns, successes, np.concatenate(paths), recorded, seconds, calls)
 
 
 class _Finished:
     """Stands in for an environment whose episode terminated: frozen, no more reward."""
 
-    def __init__(self, last_obs: np.ndarray, env):
+    def __init__(self, last_obs: np.ndarray, env: gym.Env):
         self.last_obs, self.env = last_obs, env
 
-    def step(self, action):
+    def step(self, action: np.ndarray) -> tuple:
         return self.last_obs, 0.0, True, False, {}
 
     def close(self) -> None:

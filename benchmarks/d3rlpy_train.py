@@ -1,0 +1,70 @@
+"""Train d3rlpy's BC or IQL on a D4RL-layout HDF5 file and export a TorchScript policy.
+
+Runs in .venv-d3rlpy (benchmarks/setup_d3rlpy.sh), not in the project's venv. Settings
+are IQL's D4RL defaults (expectile 0.7, temperature 3, batch 256, lr 3e-4) and BC's
+d3rlpy defaults, with standardised observations for both.
+"""
+
+from __future__ import annotations
+
+import argparse
+import json
+import time
+from pathlib import Path
+
+import d3rlpy
+import h5py
+import numpy as np
+
+
+def main() -> None:
+    parser = argparse.ArgumentParser(description=__doc__)
+    parser.add_argument("--data", type=Path, required=True, help="D4RL-layout .hdf5 file")
+    parser.add_argument("--algo", choices=["bc", "iql"], required=True)
+    parser.add_argument("--steps", type=int, default=20_000)
+    parser.add_argument("--seed", type=int, default=0)
+    parser.add_argument("--out", type=Path, required=True, help="output directory")
+    args = parser.parse_args()
+    with h5py.File(args.data, "r") as f:
+        arrays = {
+            k: f[k][()] for k in ("observations", "actions", "rewards", "terminals", "timeouts")
+        }
+    timeouts = arrays["timeouts"].astype(np.float32)
+    timeouts[-1] = 1.0  # d3rlpy drops a trailing episode with neither flag set
+    dataset = d3rlpy.dataset.MDPDataset(
+        observations=arrays["observations"].astype(np.float32),
+        actions=arrays["actions"].astype(np.float32),
+        rewards=arrays["rewards"].astype(np.float32),
+        terminals=arrays["terminals"].astype(np.float32),
+        timeouts=timeouts,
+    )
+    d3rlpy.seed(args.seed)
+    scaler = d3rlpy.preprocessing.StandardObservationScaler()
+    if args.algo == "iql":
+        config = d3rlpy.algos.IQLConfig(
+            observation_scaler=scaler,
+            batch_size=256,
+            actor_learning_rate=3e-4,
+            critic_learning_rate=3e-4,
+            expectile=0.7,
+            weight_temp=3.0,
+        )
+    else:
+        config = d3rlpy.algos.BCConfig(observation_scaler=scaler, batch_size=256)
+    algo = config.create(device="cpu:0")
+    tick = time.perf_counter()
+    algo.fit(
+        dataset,
+        n_steps=args.steps,
+        n_steps_per_epoch=args.steps,
+        logger_adapter=d3rlpy.logging.NoopAdapterFactory(),
+        show_progress=True,
+    )
+    seconds = time.perf_counter() - tick
+    args.out.mkdir(parents=True, exist_ok=True)
+    algo.save_policy(str(args.out / "policy.pt"))
+    (args.out / "train_seconds.json").write_text(json.dumps({"seconds": seconds}) + "\n")
+
+
+if __name__ == "__main__":
+    main()
