@@ -25,7 +25,7 @@ from _common import OUT, save, table
 
 from stp.data.paths import generated_dataset_path
 from stp.data.sources import default_num_steps
-from stp.evaluation.evaluate import evaluate_run
+from stp.evaluation.evaluate import evaluate_run, variant_label
 from stp.evaluation.rollout import rollout
 from stp.evaluation.scores import summarize
 from stp.objectives.shortcut import ShortcutObjectiveConfig
@@ -126,6 +126,21 @@ def trained(task: str, name: str, lambda_sc: float, steps: int, root: Path) -> t
     return run_dir, spent
 
 
+def evaluated(run_dir: Path, planner: PlannerConfig, episodes: int) -> dict:
+    """The run's evaluation JSON for these settings, computed only if not there yet."""
+    run = read_config(run_dir)
+    task = get_task(run.task)
+    steps = planner.sampling_steps or task.sampling_steps
+    label = variant_label(planner, steps, planner.candidates or task.candidates)
+    cached = run_dir / "eval" / f"{label}.json"
+    if cached.exists():
+        result = json.loads(cached.read_text())
+        if result["episodes"] == episodes and result["seed"] == 0:
+            return result
+    _, out = evaluate_run(run_dir, planner, episodes=episodes)
+    return json.loads(out.read_text())
+
+
 def main() -> None:
     parser = argparse.ArgumentParser(description=__doc__)
     parser.add_argument("--task", default="maze2d-umaze")
@@ -165,16 +180,15 @@ def main() -> None:
     ]
     rows = []
     for label, run_dir, seconds, planner in variants:
-        summary, out = evaluate_run(run_dir, planner, episodes=args.episodes)
-        result = json.loads(out.read_text())
+        result = evaluated(run_dir, planner, args.episodes)
         per_action = result["seconds_per_planner_call"] / result["environments_per_call"]
         rows.append(
             {
                 "variant": label,
                 "task": args.task,
-                "episodes": summary.episodes,
-                "score": f"{summary.score_mean:.1f} ± {summary.score_sem:.1f}",
-                "success": summary.success_rate,
+                "episodes": result["episodes"],
+                "score": f"{result['score_mean']:.1f} ± {result['score_sem']:.1f}",
+                "success": result["success_rate"],
                 "ms_per_action": 1000 * per_action,
                 "train_minutes": seconds / 60,
             }

@@ -124,13 +124,24 @@ def run_command(
     """
     from stp.evaluation.evaluate import evaluate_run
     from stp.evaluation.scores import format_table
-    from stp.training.run_dir import RunPaths
+    from stp.training.config import config_to_dict
+    from stp.training.run_dir import RunPaths, read_config
     from stp.training.trainer import resolve_config, train
 
     tick = time.perf_counter()
     config = resolve_config(config)
     paths = RunPaths(Path(config.run_dir))  # type: ignore[arg-type]
-    resume = paths.root if paths.last.exists() else None
+    resume = None
+    if paths.last.exists():
+        saved = config_to_dict(read_config(paths.root))
+        wanted = config_to_dict(config)
+        changed = sorted(k for k in wanted if saved.get(k) != wanted[k])
+        if changed:
+            raise FileExistsError(
+                f"{paths.root} holds a run with other settings ({', '.join(changed)}); "
+                "pass another --run-dir, or delete it to start over"
+            )
+        resume = paths.root
     run_dir = train(config, resume=resume)
     trained = time.perf_counter()
     summary, out = evaluate_run(

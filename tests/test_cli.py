@@ -39,3 +39,15 @@ def test_bad_input_is_one_line_error(argv, message, capsys):
     assert exit_info.value.code == 2
     err = capsys.readouterr().err.strip()
     assert message in err and len(err.splitlines()) == 1
+
+
+def test_run_refuses_a_run_directory_with_other_settings(tiny_config, capsys):
+    from stp.training.trainer import train
+
+    run_dir = train(tiny_config, progress=False)
+    before = (run_dir / "checkpoints" / "last.pt").read_bytes()
+    with pytest.raises(SystemExit):
+        main(["run", "maze2d-umaze", "--run-dir", str(run_dir), "--steps", "31"])
+    err = capsys.readouterr().err
+    assert "other settings" in err and "steps" in err
+    assert (run_dir / "checkpoints" / "last.pt").read_bytes() == before

@@ -21,7 +21,7 @@ from torch.utils.tensorboard import SummaryWriter
 from tqdm import tqdm
 
 from stp.data.sources import load_task_episodes
-from stp.data.windows import WindowDataset
+from stp.data.windows import Normalizer, ReturnScaler, WindowDataset
 from stp.models.networks import STPNetworks
 from stp.objectives.shortcut import shortcut_loss, shortcut_targets
 from stp.tasks import get_task
@@ -73,6 +73,9 @@ def train(
         )
     assert config.horizon and config.stride and config.model and config.discount is not None
 
+    # A resumed run keeps its checkpoint's statistics rather than refitting them.
+    payload = load_checkpoint(paths.last) if resume is not None and paths.last.exists() else None
+
     # Data: windows, critic targets and inverse-dynamics tuples.
     episodes = load_task_episodes(
         task,
@@ -84,8 +87,16 @@ def train(
         generate_if_missing=True,
         progress=progress,
     )
+    if payload is not None:
+        check_compatible(payload, task.name, episodes.obs_dim, config.horizon)
     dataset = WindowDataset(
-        episodes, config.horizon, config.stride, config.discount, task.absorbing_end
+        episodes,
+        config.horizon,
+        config.stride,
+        config.discount,
+        task.absorbing_end,
+        normalizer=Normalizer.from_state_dict(payload["normalizer"]) if payload else None,
+        return_scaler=ReturnScaler.from_state_dict(payload["return_scaler"]) if payload else None,
     )
 
     # Networks, optimiser, randomness.
@@ -105,9 +116,7 @@ def train(
     )
     generator = torch.Generator().manual_seed(config.seed)
     start_step = 0
-    if resume is not None and paths.last.exists():
-        payload = load_checkpoint(paths.last)
-        check_compatible(payload, task.name, episodes.obs_dim, config.horizon)
+    if payload is not None:
         networks.load_state_dict(payload["networks"])
         optimizer.load_state_dict(payload["optimizer"])
         generator.set_state(payload["generator"])
@@ -213,9 +222,9 @@ def train(
                     sps=f"{rate:.1f}",
                 )
             if done % config.checkpoint_every == 0 or done == config.steps:
-                payload = checkpoint(done)
-                save_checkpoint(paths.last, payload)
+                snapshot = checkpoint(done)
+                save_checkpoint(paths.last, snapshot)
                 if done % config.checkpoint_every == 0:
-                    save_checkpoint(paths.periodic(done), payload)
+                    save_checkpoint(paths.periodic(done), snapshot)
     writer.close()
     return paths.root
