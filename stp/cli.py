@@ -135,7 +135,7 @@ def run_command(
     if paths.last.exists():
         saved = config_to_dict(read_config(paths.root))
         wanted = config_to_dict(config)
-        changed = sorted(k for k in wanted if saved.get(k) != wanted[k])
+        changed = sorted(k for k in wanted if k != "run_dir" and saved.get(k) != wanted[k])
         if changed:
             raise FileExistsError(
                 f"{paths.root} holds a run with other settings ({', '.join(changed)}); "

@@ -30,14 +30,22 @@ def evaluate_run(
     progress: bool = True,
 ) -> tuple[ScoreSummary, Path]:
     """Evaluate `run_dir`'s last checkpoint; returns the summary and the JSON file written."""
+    if episodes < 1 or parallel < 1:
+        raise ValueError(f"need --episodes >= 1 and --parallel >= 1, got {episodes}, {parallel}")
     run = load_run(Path(run_dir))
+    env_dim = run.task.make_env().observation_space.shape[0]
+    if env_dim != len(run.normalizer.mean):
+        raise ValueError(
+            f"{run_dir} was trained on {len(run.normalizer.mean)}-dim observations but "
+            f"{run.task.env_id} gives {env_dim}; train on data from this environment"
+        )
     steps = planner.sampling_steps or run.task.sampling_steps
     candidates = planner.candidates or run.task.candidates
     label = variant_label(planner, steps, candidates)
     record = (0, run.task.episode_length // 4) if plot else ()
 
     def make_planner(first: int, action_space) -> STPPlanner:
-        # Each batch of episodes draws its own noise stream (seeded by its first episode).
+        # Episode i's sampling noise is seeded noise_seed + i, whatever the batching.
         config = dataclasses.replace(planner, noise_seed=planner.noise_seed + first)
         return STPPlanner(run, config, action_space.low, action_space.high)
 

@@ -30,7 +30,7 @@ PolicyFactory = Callable[[int, gym.spaces.Box], BatchedPolicy]
 @dataclass
 class RolloutResult:
     returns: np.ndarray  # (episodes,) plain sum of rewards
-    successes: np.ndarray  # (episodes,) bool: any reward earned
+    successes: np.ndarray  # (episodes,) bool: the env reported info["success"] at some step
     paths: np.ndarray  # (episodes, T + 1, obs_dim) visited states
     recorded: dict[int, Any] = field(default_factory=dict)  # step -> first batch's policy output
     policy_seconds: float = 0.0  # wall time spent in the policy
@@ -73,9 +73,9 @@ def rollout(
                 recorded[step] = decision
             next_obs = []
             for j, env in enumerate(envs):
-                o, reward, terminated, _, _ = env.step(decision.actions[j])
+                o, reward, terminated, _, info = env.step(decision.actions[j])
                 returns[ids[j]] += reward
-                successes[ids[j]] |= reward > 0
+                successes[ids[j]] |= bool(info.get("success", False))
                 next_obs.append(o)
                 # Every env has the same time limit; a terminated one (e.g. a fallen
                 # hopper) stops collecting reward but keeps stepping harmlessly.
@@ -98,7 +98,7 @@ class _Finished:
         self.last_obs, self.env = last_obs, env
 
     def step(self, action: np.ndarray) -> tuple:
-        return self.last_obs, 0.0, True, False, {}
+        return self.last_obs, 0.0, True, False, {"success": False}
 
     def close(self) -> None:
         self.env.close()

@@ -17,7 +17,7 @@ class ScoreSummary:
     score_sem: float  # its standard error (sample std / sqrt(n))
     return_mean: float  # raw sum of rewards, mean over episodes
     return_sem: float
-    success_rate: float  # share of episodes that ever earned a reward (reached the goal)
+    success_rate: float  # share of episodes whose env reported success (mazes: reached the goal)
 
     def to_dict(self) -> dict:
         return asdict(self)

@@ -10,7 +10,7 @@ from __future__ import annotations
 import torch
 from torch import nn
 
-from stp.models.critic import mlp
+from stp.models.mlp import mlp
 
 
 class InverseDynamics(nn.Module):

@@ -11,6 +11,11 @@ Step sizes: the reference code trains d = 2^-j only, so K = 3 (d = 1/3) and the 
 start's steps (from t = 0.3) are never trained there. By default the half step is drawn
 log-uniformly from [min_step, 1/2], so every d = 2*half in [2*min_step, 1] is trained;
 "dyadic" reproduces the reference's grid and "dyadic+thirds" adds the d = 3^-1 2^-j family.
+
+Anchoring: only d = 0 (flow matching) and d >= 2 * min_step are ever trained, so the
+two teacher steps ask for d = 0 whenever the half step is below 2 * min_step (an
+infinitesimal step is the right answer there); without this the finest bootstrap
+targets come from an untrained step embedding and the error climbs up the chain.
 """
 
 from __future__ import annotations
@@ -95,11 +100,12 @@ def shortcut_targets(
 
     if n_boot:
         xb, tb, sb = x_t[:n_boot], t[:n_boot], state[:n_boot]
+        teacher_d = torch.where(half < 2 * config.min_step, torch.zeros_like(half), half)
         with torch.no_grad():
-            v1 = target_fn(xb, tb, half, sb)
+            v1 = target_fn(xb, tb, teacher_d, sb)
             x_mid = xb + half[:, None, None] * v1
             x_mid[:, 0] = x_1[:n_boot, 0]
-            v2 = target_fn(x_mid, tb + half, half, sb)
+            v2 = target_fn(x_mid, tb + half, teacher_d, sb)
         target = target.clone()
         target[:n_boot] = torch.clamp((v1 + v2) / 2, -config.target_clip, config.target_clip)
         d[:n_boot] = 2 * half

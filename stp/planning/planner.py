@@ -28,7 +28,18 @@ class PlannerConfig:
     warm_start_t: float = 0.3  # signal level of the warm start
     feasibility: bool = True  # subtract the wall penalty (mazes only)
     feasibility_weight: float = 5.0  # lambda_fea
-    noise_seed: int = 0  # seed of the sampling noise
+    noise_seed: int = 0  # sampling-noise seed of environment 0 (environment j: noise_seed + j)
+
+    def __post_init__(self) -> None:
+        _require(self.sampling_steps is None or self.sampling_steps >= 1, "--sampling-steps >= 1")
+        _require(self.candidates is None or self.candidates >= 1, "--candidates >= 1")
+        _require(0.0 <= self.warm_start_t < 1.0, "--warm-start-t in [0, 1)")
+        _require(self.feasibility_weight >= 0.0, "--feasibility-weight >= 0")
+
+
+def _require(ok: bool, what: str) -> None:
+    if not ok:
+        raise ValueError(f"invalid option: need {what}")
 
 
 @dataclass
@@ -51,7 +62,7 @@ class STPPlanner:
     ):
         self.run = run
         self.config = config
-        self.steps = config.sampling_steps or run.task.sampling_steps
+        self.steps = config.sampling_steps or run.task.sampling_steps  # None: the task's
         self.candidates = config.candidates or run.task.candidates
         self.model = run.networks.sampling_planner
         self.step_conditioned = run.config.objective.lambda_sc > 0
@@ -59,7 +70,9 @@ class STPPlanner:
         self.layout = layout if config.feasibility else None
         self.action_low = torch.as_tensor(action_low, dtype=torch.float32)
         self.action_high = torch.as_tensor(action_high, dtype=torch.float32)
-        self.generator = torch.Generator().manual_seed(config.noise_seed)
+        # One noise stream per environment (seeded noise_seed + j), so an episode's
+        # result does not depend on which other episodes share its batch.
+        self.generators: list[torch.Generator] = []
         self.previous: torch.Tensor | None = None  # (N, H, D) selected plans, normalised
 
     def reset(self) -> None:
@@ -72,7 +85,12 @@ class STPPlanner:
         n, c, h = len(observations), self.candidates, self.run.horizon
         state = self.run.normalizer.normalize(torch.as_tensor(observations, dtype=torch.float32))
         state_c = state.repeat_interleave(c, dim=0)  # (N*C, D)
-        noise = torch.randn((n * c, h, state.shape[1]), generator=self.generator)
+        while len(self.generators) < n:
+            seed = self.config.noise_seed + len(self.generators)
+            self.generators.append(torch.Generator().manual_seed(seed))
+        noise = torch.cat(
+            [torch.randn((c, h, state.shape[1]), generator=g) for g in self.generators[:n]]
+        )  # (N*C, H, D)
         if self.config.warm_start and self.previous is not None:
             x_start = warm_start(
                 self.previous.repeat_interleave(c, dim=0), noise, self.config.warm_start_t
@@ -81,7 +99,13 @@ class STPPlanner:
         else:
             x_start, t_start = noise, 0.0
         plans = sample_plans(
-            self.model, state_c, x_start, self.steps, t_start, self.step_conditioned
+            self.model,
+            state_c,
+            x_start,
+            self.steps,
+            t_start,
+            self.step_conditioned,
+            min_trained_step=2 * self.run.config.objective.min_step,
         )
         scores = self.run.networks.critic(plans).view(n, c)
         plans_raw = self.run.normalizer.unnormalize(plans).view(n, c, h, -1)

@@ -23,18 +23,22 @@ def sample_plans(
     t_start: float = 0.0,
     condition_on_step: bool = True,
     chunk_size: int = 512,
+    min_trained_step: float = 0.0,
 ) -> torch.Tensor:
     """state (B, D), x_start (B, H, D) at signal level t_start -> plans (B, H, D) at t = 1."""
     if steps < 1:
         raise ValueError(f"sampling steps K must be >= 1, got {steps}")
     if state.shape[0] > chunk_size:
         return torch.cat([
-            sample_plans(model, s, x, steps, t_start, condition_on_step, chunk_size)
+            sample_plans(
+                model, s, x, steps, t_start, condition_on_step, chunk_size, min_trained_step
+            )
             for s, x in zip(state.split(chunk_size), x_start.split(chunk_size), strict=True)
         ])  # fmt: skip
     batch = state.shape[0]
     d = (1.0 - t_start) / steps
-    d_cond = torch.full((batch,), d if condition_on_step else 0.0)
+    # Steps below the smallest trained one are taken as infinitesimal (d = 0).
+    d_cond = torch.full((batch,), d if condition_on_step and d >= min_trained_step else 0.0)
     x = x_start.clone()
     x[:, 0] = state
     for i in range(steps):

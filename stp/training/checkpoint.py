@@ -30,7 +30,13 @@ def save_checkpoint(path: Path, payload: dict[str, Any]) -> None:
 def load_checkpoint(path: Path) -> dict[str, Any]:
     if not path.is_file():
         raise CheckpointError(f"{path}: no checkpoint here; train first with `stp train TASK`")
-    return torch.load(path, map_location="cpu", weights_only=False)
+    try:
+        payload = torch.load(path, map_location="cpu", weights_only=False)
+    except Exception as error:  # unpickling, truncation, foreign formats
+        raise CheckpointError(f"{path}: not a readable stp checkpoint ({error})") from None
+    if not isinstance(payload, dict) or "meta" not in payload:
+        raise CheckpointError(f"{path}: not an stp checkpoint (no 'meta' entry)")
+    return payload
 
 
 def check_compatible(payload: dict[str, Any], task: str, obs_dim: int, horizon: int) -> None:

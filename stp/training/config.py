@@ -73,6 +73,24 @@ class TrainConfig:
     # Network sizes; filled from `preset` by the trainer and saved with the run.
     model: tyro.conf.Suppress[ModelConfig | None] = None
 
+    def __post_init__(self) -> None:
+        checks = {
+            "--steps >= 1": self.steps >= 1,
+            "--batch-size >= 2": self.batch_size >= 2,
+            "--lr > 0": self.lr > 0,
+            "--log-every >= 1": self.log_every >= 1,
+            "--checkpoint-every >= 1": self.checkpoint_every >= 1,
+            "--horizon >= 2": self.horizon is None or self.horizon >= 2,
+            "--stride >= 1": self.stride is None or self.stride >= 1,
+            "--discount in [0, 1]": self.discount is None or 0.0 <= self.discount <= 1.0,
+            "--objective.bootstrap-fraction in [0, 1)": 0 <= self.objective.bootstrap_fraction < 1,
+            "--objective.min-step in (0, 0.5)": 0 < self.objective.min_step < 0.5,
+            "--objective.lambda-sc >= 0": self.objective.lambda_sc >= 0,
+        }
+        for what, ok in checks.items():
+            if not ok:
+                raise ValueError(f"invalid option: need {what}")
+
 
 def config_to_dict(config: TrainConfig) -> dict:
     return json.loads(json.dumps(dataclasses.asdict(config), default=str))

@@ -26,11 +26,11 @@ from stp.models.networks import STPNetworks
 from stp.objectives.shortcut import shortcut_loss, shortcut_targets
 from stp.tasks import get_task
 from stp.training.checkpoint import check_compatible, load_checkpoint, save_checkpoint
-from stp.training.config import TrainConfig, model_preset
+from stp.training.config import TrainConfig, config_to_dict, model_preset
 from stp.training.run_dir import RunPaths, read_config, write_config
 
 
-class TrainingDiverged(RuntimeError):
+class TrainingDiverged(ValueError):
     """The loss became NaN or inf; the last good checkpoint is kept."""
 
 
@@ -43,8 +43,8 @@ def resolve_config(config: TrainConfig) -> TrainConfig:
     task = get_task(config.task)
     return dataclasses.replace(
         config,
-        horizon=config.horizon or task.horizon,
-        stride=config.stride or task.stride,
+        horizon=task.horizon if config.horizon is None else config.horizon,
+        stride=task.stride if config.stride is None else config.stride,
         discount=config.discount if config.discount is not None else task.discount,
         model=config.model or model_preset(config.preset, task.domain),
         run_dir=config.run_dir or default_run_dir(config),
@@ -144,7 +144,7 @@ def train(
     def checkpoint(step: int) -> dict:
         return {
             "meta": {**meta, "step": step},
-            "config": dataclasses.asdict(config),
+            "config": config_to_dict(config),
             "networks": networks.state_dict(),
             "optimizer": optimizer.state_dict(),
             "generator": generator.get_state(),
@@ -156,6 +156,11 @@ def train(
     target_planner = networks.sampling_planner if objective.ema_targets else networks.planner
     writer = SummaryWriter(str(paths.tensorboard), purge_step=start_step or None)
     new_log = start_step == 0 or not paths.log_csv.exists()
+    if not new_log:
+        # Rows logged after the checkpoint we resume from will be logged again.
+        rows = paths.log_csv.read_text().splitlines(keepends=True)
+        kept = rows[:1] + [r for r in rows[1:] if int(r.split(",")[0]) <= start_step]
+        paths.log_csv.write_text("".join(kept))
     with open(paths.log_csv, "w" if new_log else "a", newline="") as log_file:
         log = csv.writer(log_file)
         if new_log:

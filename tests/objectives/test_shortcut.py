@@ -40,10 +40,13 @@ def test_bootstrap_target_is_two_half_step_composite():
     half = d / 2
     assert (d > 0).all()
     assert (t >= 0).all() and (t + d <= 1 + 1e-6).all()
-    v1 = toy_fn(x_t, t, half, s)
+    # The teacher is asked for d = 0 below the smallest trained step (anchoring).
+    teacher_d = torch.where(half < 2 * config.min_step, torch.zeros_like(half), half)
+    assert (teacher_d == 0).any() and (teacher_d > 0).any()
+    v1 = toy_fn(x_t, t, teacher_d, s)
     x_mid = x_t + half[:, None, None] * v1
     x_mid[:, 0] = x_1[boot, 0]
-    v2 = toy_fn(x_mid, t + half, half, s)
+    v2 = toy_fn(x_mid, t + half, teacher_d, s)
     raw = (v1 + v2) / 2
     torch.testing.assert_close(out.target[boot], raw.clamp(-2.0, 2.0))
     assert (raw.abs() > 2.0).any(), "the clip should be exercised by this batch"

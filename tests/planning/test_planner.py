@@ -123,11 +123,14 @@ class FakeSampler:
         self.plans = plans
         self.calls: list[dict] = []
 
-    def __call__(self, model, state, x_start, steps, t_start=0.0, condition_on_step=True):
+    def __call__(
+        self, model, state, x_start, steps, t_start=0.0, condition_on_step=True, **options
+    ):
         self.calls.append(
             dict(state=state.clone(), x_start=x_start.clone(), steps=steps, t_start=t_start)
         )
         self.calls[-1]["condition_on_step"] = condition_on_step
+        self.calls[-1].update(options)
         plans = self.plans.clone()
         plans[:, 0] = state
         return plans
@@ -206,10 +209,11 @@ def test_batched_shapes_with_real_networks():
     assert planner.previous.shape == (n, HORIZON, OBS)
 
 
-def twin_noise(seed: int, shape, draws: int) -> list[torch.Tensor]:
-    """The planner's noise stream: one randn of `shape` per act() from Generator(seed)."""
-    g = torch.Generator().manual_seed(seed)
-    return [torch.randn(shape, generator=g) for _ in range(draws)]
+def twin_noise(seed: int, n_env: int, shape, draws: int) -> list[torch.Tensor]:
+    """The planner's noise: per act(), one randn of `shape` (C, H, D) from each
+    environment's own Generator(seed + j), concatenated over environments."""
+    gens = [torch.Generator().manual_seed(seed + j) for j in range(n_env)]
+    return [torch.cat([torch.randn(shape, generator=g) for g in gens]) for _ in range(draws)]
 
 
 @pytest.mark.parametrize("use_warm_start", [True, False])
@@ -222,7 +226,7 @@ def test_second_act_warm_starts_from_the_selected_plan(monkeypatch, use_warm_sta
     planner.reset()
     planner.act(obs)
 
-    noise = twin_noise(0, (4, HORIZON, OBS), 3)
+    noise = twin_noise(0, 2, (2, HORIZON, OBS), 3)
     c0, c1, c2 = sampler.calls
     assert c0["t_start"] == 0.0 and c2["t_start"] == 0.0  # from noise; reset() forgets
     torch.testing.assert_close(c0["x_start"], noise[0])
@@ -261,3 +265,21 @@ def test_same_noise_seed_gives_identical_actions():
     for x, y in zip(a, b, strict=True):
         np.testing.assert_array_equal(x, y)
     assert not np.allclose(a[0], other[0])
+
+
+def test_steps_below_the_smallest_trained_one_are_asked_as_d_zero():
+    model = RecordingModel()
+    sample_plans(model, torch.zeros(2, 3), torch.zeros(2, 5, 3), 100, min_trained_step=1 / 64)
+    assert all(float(d[0]) == 0.0 for _, d in model.calls)
+    model = RecordingModel()
+    sample_plans(model, torch.zeros(2, 3), torch.zeros(2, 5, 3), 3, min_trained_step=1 / 64)
+    assert all(float(d[0]) == pytest.approx(1 / 3) for _, d in model.calls)
+
+
+def test_an_episode_does_not_depend_on_its_batch_neighbours():
+    run = make_run()
+    alone = STPPlanner(run, PlannerConfig(candidates=3), -np.ones(ACT), np.ones(ACT))
+    paired = STPPlanner(run, PlannerConfig(candidates=3), -np.ones(ACT), np.ones(ACT))
+    a = alone.act(np.array([obs_at(1, 2)], dtype=np.float32))
+    b = paired.act(np.array([obs_at(1, 2), obs_at(3, 2)], dtype=np.float32))
+    np.testing.assert_allclose(a.candidates[0], b.candidates[0], atol=1e-6)

@@ -1,0 +1,1 @@
+"""Offline data: one episode container, readers and writers, windows for training."""

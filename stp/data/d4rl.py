@@ -1,0 +1,103 @@
+"""D4RL's HDF5 layout: read any D4RL file into `Episodes`, and write our own in it.
+
+D4RL files hold flat per-step arrays: observations, actions, rewards, terminals,
+timeouts, and optionally infos/* (goal, qpos, qvel). Episodes end where `terminals` or
+`timeouts` is set. In maze2d files `timeouts` marks the collecting controller's arrivals
+at its (random) goal cells rather than time limits, so there the episodes are the
+controller's paths between arrivals, which is how maze planners cut them.
+"""
+
+from __future__ import annotations
+
+import os
+from pathlib import Path
+
+import h5py
+import numpy as np
+
+from stp.data.episodes import DatasetError, Episodes
+
+REQUIRED_KEYS = ("observations", "actions", "rewards", "terminals")
+
+
+def write_d4rl(path: Path | str, arrays: dict[str, np.ndarray], attrs: dict | None = None) -> Path:
+    """Write `arrays` (keys like "observations" or "infos/qpos") atomically to `path`.
+
+    The file is written beside its destination and renamed into place, so a killed
+    run never leaves a partial file that would later load as data.
+    """
+    path = Path(path)
+    path.parent.mkdir(parents=True, exist_ok=True)
+    tmp = path.with_name(f".{path.name}.{os.getpid()}.tmp")
+    try:
+        with h5py.File(tmp, "w") as f:
+            for key, value in arrays.items():
+                f.create_dataset(key, data=value, compression="gzip", compression_opts=1)
+            for key, value in (attrs or {}).items():
+                f.attrs[key] = value
+        os.replace(tmp, path)
+    finally:
+        tmp.unlink(missing_ok=True)
+    return path
+
+
+def read_d4rl_arrays(path: Path | str) -> tuple[dict[str, np.ndarray], dict]:
+    """Every dataset in the file as a flat dict ("infos/qpos" style keys), plus attrs."""
+    path = Path(path)
+    if not path.is_file():
+        raise DatasetError(
+            f"{path}: no such dataset file; generate it with `stp data generate TASK` "
+            "or pass the path of a D4RL .hdf5 file you have"
+        )
+    arrays: dict[str, np.ndarray] = {}
+    try:
+        with h5py.File(path, "r") as f:
+
+            def visit(name: str, node: object) -> None:
+                if isinstance(node, h5py.Dataset):
+                    arrays[name] = node[()]
+
+            f.visititems(visit)
+            attrs = dict(f.attrs)
+    except OSError as error:
+        raise DatasetError(f"{path}: not a readable HDF5 file ({error})") from None
+    return arrays, attrs
+
+
+def read_d4rl_attrs(path: Path | str) -> dict:
+    """The file's attributes (our generated files record task, seed and generator)."""
+    try:
+        with h5py.File(path, "r") as f:
+            return dict(f.attrs)
+    except OSError as error:
+        raise DatasetError(f"{path}: not a readable HDF5 file ({error})") from None
+
+
+def load_d4rl(path: Path | str) -> Episodes:
+    """A D4RL-layout HDF5 file as `Episodes`; refuses missing keys and bad shapes."""
+    arrays, _ = read_d4rl_arrays(path)
+    missing = [key for key in REQUIRED_KEYS if key not in arrays]
+    if missing:
+        raise DatasetError(
+            f"{path}: missing key(s) {', '.join(missing)}; a D4RL file needs "
+            f"{', '.join(REQUIRED_KEYS)} (and usually timeouts)"
+        )
+    n = len(arrays["observations"])
+    timeouts = arrays.get("timeouts", np.zeros(n, dtype=bool))
+    for key in (*REQUIRED_KEYS[1:], "timeouts"):
+        length = len(timeouts) if key == "timeouts" else len(arrays[key])
+        if length != n:
+            raise DatasetError(
+                f"{path}: '{key}' has {length} rows but 'observations' has {n}; "
+                "the file is truncated or mixes datasets"
+            )
+    terminals = np.asarray(arrays["terminals"], dtype=bool).reshape(-1)
+    ends = terminals | np.asarray(timeouts, dtype=bool).reshape(-1)
+    return Episodes.from_flat(
+        observations=arrays["observations"],
+        actions=arrays["actions"],
+        rewards=arrays["rewards"],
+        terminals=terminals,
+        episode_ends=ends,
+        source=str(path),
+    )

@@ -1,0 +1,1 @@
+"""Dataset generators for tasks whose data cannot be downloaded here."""

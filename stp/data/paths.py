@@ -1,0 +1,29 @@
+"""Where datasets live: one data directory, overridable by `$STP_DATA_DIR` or a flag."""
+
+from __future__ import annotations
+
+import os
+from pathlib import Path
+
+
+def data_dir(override: Path | str | None = None) -> Path:
+    """`override`, else `$STP_DATA_DIR`, else `$XDG_CACHE_HOME/stp` (default ~/.cache/stp)."""
+    if override is not None:
+        return Path(override).expanduser()
+    if env := os.environ.get("STP_DATA_DIR"):
+        return Path(env).expanduser()
+    cache = os.environ.get("XDG_CACHE_HOME") or Path.home() / ".cache"
+    return Path(cache).expanduser() / "stp"
+
+
+def generated_dataset_path(
+    task_name: str, num_steps: int, seed: int, root: Path | str | None = None
+) -> Path:
+    """File name of a generated dataset; size and seed are in it so they never collide."""
+    return data_dir(root) / f"{task_name}-n{num_steps}-seed{seed}.hdf5"
+
+
+def d4rl_dataset_path(d4rl_name: str) -> Path:
+    """Where D4RL caches its downloads: `$D4RL_DATASET_DIR` or ~/.d4rl/datasets."""
+    root = os.environ.get("D4RL_DATASET_DIR") or Path.home() / ".d4rl" / "datasets"
+    return Path(root).expanduser() / f"{d4rl_name}.hdf5"

@@ -1,0 +1,139 @@
+"""Resolve a task's training data: our generated file, a D4RL file, or a Minari dataset."""
+
+from __future__ import annotations
+
+import dataclasses
+from pathlib import Path
+
+import numpy as np
+
+from stp.data.d4rl import load_d4rl, read_d4rl_attrs, write_d4rl
+from stp.data.episodes import DatasetError, Episodes
+from stp.data.paths import d4rl_dataset_path, generated_dataset_path
+from stp.tasks import TaskSpec
+
+# D4RL's dataset sizes for maze2d (the Minari regeneration used 1M for every maze).
+D4RL_MAZE2D_STEPS = {"umaze": 1_000_000, "medium": 2_000_000, "large": 4_000_000}
+
+
+def default_num_steps(task: TaskSpec) -> int:
+    if task.generator == "maze2d" and task.maze is not None:
+        return D4RL_MAZE2D_STEPS[task.maze]
+    raise DatasetError(f"{task.name}: no generator for this task yet; pass a D4RL or Minari file")
+
+
+def generate_dataset(
+    task: TaskSpec,
+    num_steps: int | None = None,
+    seed: int = 0,
+    root: Path | None = None,
+    progress: bool = True,
+) -> Path:
+    """Generate `task`'s dataset into the data directory (atomically) and return its path."""
+    from stp.data.generate.maze import generate_maze2d
+    from stp.envs.maze import MAZE_LAYOUTS
+
+    if task.generator != "maze2d" or task.maze is None:
+        raise DatasetError(
+            f"{task.name}: `stp data generate` supports the maze2d tasks only for now; "
+            "for other tasks pass a D4RL .hdf5 with --data.path or use --data.source minari"
+        )
+    num_steps = num_steps if num_steps is not None else default_num_steps(task)
+    if num_steps < 1:
+        raise DatasetError(f"--num-steps must be a positive number of transitions, got {num_steps}")
+    arrays = generate_maze2d(
+        MAZE_LAYOUTS[task.maze], num_steps, seed, task.episode_length, progress=progress
+    )
+    path = generated_dataset_path(task.name, num_steps, seed, root)
+    attrs = {"task": task.name, "seed": seed, "generator": "stp waypoint controller (D4RL)"}
+    return write_d4rl(path, arrays, attrs)
+
+
+def d4rl_maze_to_pointmaze(
+    observations: np.ndarray, actions: np.ndarray, rows: int, cols: int
+) -> tuple[np.ndarray, np.ndarray]:
+    """D4RL maze2d (x, y, vx, vy) and (ax, ay) -> PointMaze's frame.
+
+    D4RL's x runs along the map's rows and y along its columns, with cell (i, j)
+    centred near (i - 0.2, j - 0.2) (REFERENCES.md; unverified here since D4RL's
+    mujoco-py environment cannot be installed). PointMaze centres the map at the origin
+    with x along the columns and y pointing up the rows; forces rotate like velocities.
+    """
+    row, col = observations[:, 0] + 0.2, observations[:, 1] + 0.2
+    obs = np.empty_like(observations)
+    obs[:, 0] = col + 0.5 - cols / 2
+    obs[:, 1] = rows / 2 - 0.5 - row
+    obs[:, 2] = observations[:, 3]
+    obs[:, 3] = -observations[:, 2]
+    act = np.stack([actions[:, 1], -actions[:, 0]], axis=1)
+    return obs, act
+
+
+def _to_pointmaze_task(task: TaskSpec, episodes: Episodes, from_d4rl_frame: bool) -> Episodes:
+    """Maze2D episodes from elsewhere, in PointMaze's frame and rewarded like D4RL's eval.
+
+    Rewards are relabelled against the fixed evaluation goal (1 within 0.5 of it), since
+    Minari's PointMaze data were collected against moving goals with a 0.45 radius.
+    """
+    from stp.envs.maze import D4RL_GOAL_RADIUS, MAZE_LAYOUTS
+
+    layout = MAZE_LAYOUTS[task.maze or ""]
+    obs, act = episodes.observations, episodes.actions
+    if from_d4rl_frame:
+        obs, act = d4rl_maze_to_pointmaze(obs, act, layout.rows, layout.cols)
+    rewards = (np.linalg.norm(obs[:, :2] - layout.goal_xy, axis=1) <= D4RL_GOAL_RADIUS)
+    return dataclasses.replace(
+        episodes,
+        observations=obs.astype(np.float32),
+        actions=act.astype(np.float32),
+        rewards=rewards.astype(np.float32),
+    )
+
+
+def load_task_episodes(
+    task: TaskSpec,
+    source: str = "generated",
+    path: Path | None = None,
+    data_dir: Path | None = None,
+    num_steps: int | None = None,
+    seed: int = 0,
+    generate_if_missing: bool = False,
+    progress: bool = True,
+) -> Episodes:
+    """The episodes `task` trains on, from `path` if given, else from `source`.
+
+    A maze2d file that is not one of ours (no `generator` attribute) is taken to be
+    D4RL's and converted to PointMaze's frame.
+    """
+    if path is not None:
+        episodes = load_d4rl(path)
+        if task.domain == "maze2d" and "generator" not in read_d4rl_attrs(path):
+            episodes = _to_pointmaze_task(task, episodes, from_d4rl_frame=True)
+        return episodes
+    if source == "generated":
+        n = num_steps if num_steps is not None else default_num_steps(task)
+        file = generated_dataset_path(task.name, n, seed, data_dir)
+        if not file.is_file():
+            if not generate_if_missing:
+                raise DatasetError(
+                    f"{file}: not generated yet; run `stp data generate {task.name}"
+                    f" --num-steps {n} --seed {seed}"
+                    + (f" --data-dir {data_dir}`" if data_dir is not None else "`")
+                )
+            generate_dataset(task, n, seed, data_dir, progress=progress)
+        return load_d4rl(file)
+    if source == "d4rl":
+        episodes = load_d4rl(d4rl_dataset_path(task.d4rl_name))
+        if task.domain == "maze2d":
+            episodes = _to_pointmaze_task(task, episodes, from_d4rl_frame=True)
+        return episodes
+    if source == "minari":
+        from stp.data.minari import load_minari
+
+        if task.minari_id is None:
+            raise DatasetError(f"{task.name}: Minari hosts no such dataset; use --data.path")
+        episodes = load_minari(task.minari_id)
+        if task.domain == "maze2d":
+            episodes = _to_pointmaze_task(task, episodes, from_d4rl_frame=False)
+        return episodes
+    raise DatasetError(f"unknown data source {source!r}; use generated, d4rl or minari")

@@ -1,0 +1,160 @@
+"""Jump-step training windows over episodes, with return-to-go and normalisation.
+
+A window starting at step k is x = (s_k, s_{k+M}, ..., s_{k+(H-1)M}); indices past the
+end of k's episode repeat its last state (the plan "stops"), as in the reference planner.
+The critic target is the discounted return-to-go from s_k to the end of the episode.
+With `absorbing_end` the last state is treated as absorbing (its reward repeats forever),
+matching the padding: for mazes a path that ends on the goal is worth staying there.
+Batches are gathered with one vectorised index, no Python loop per sample.
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass
+
+import numpy as np
+import torch
+
+from stp.data.episodes import DatasetError, Episodes
+
+
+@dataclass
+class Normalizer:
+    """Per-dimension affine map of states to zero mean, unit variance."""
+
+    mean: np.ndarray  # (obs_dim,)
+    std: np.ndarray  # (obs_dim,)
+
+    @classmethod
+    def fit(cls, observations: np.ndarray) -> Normalizer:
+        mean = observations.mean(axis=0).astype(np.float32)
+        std = observations.std(axis=0)
+        # A (nearly) constant dimension is left unscaled: dividing by a tiny std would
+        # blow any deviation at evaluation up by orders of magnitude.
+        std = np.where(std < 1e-3, 1.0, std).astype(np.float32)
+        return cls(mean, std)
+
+    def normalize(self, x: torch.Tensor) -> torch.Tensor:
+        return (x - torch.as_tensor(self.mean, device=x.device)) / torch.as_tensor(
+            self.std, device=x.device
+        )
+
+    def unnormalize(self, x: torch.Tensor) -> torch.Tensor:
+        return x * torch.as_tensor(self.std, device=x.device) + torch.as_tensor(
+            self.mean, device=x.device
+        )
+
+    def state_dict(self) -> dict[str, list[float]]:
+        return {"mean": self.mean.tolist(), "std": self.std.tolist()}
+
+    @classmethod
+    def from_state_dict(cls, state: dict[str, list[float]]) -> Normalizer:
+        return cls(np.asarray(state["mean"], np.float32), np.asarray(state["std"], np.float32))
+
+
+@dataclass
+class ReturnScaler:
+    """Min-max map of returns to [-1, 1], so lambda_fea means the same on every task."""
+
+    low: float
+    high: float
+
+    def scale(self, returns: torch.Tensor) -> torch.Tensor:
+        return 2.0 * (returns - self.low) / max(self.high - self.low, 1e-8) - 1.0
+
+    def state_dict(self) -> dict[str, float]:
+        return {"low": self.low, "high": self.high}
+
+    @classmethod
+    def from_state_dict(cls, state: dict[str, float]) -> ReturnScaler:
+        return cls(float(state["low"]), float(state["high"]))
+
+
+def returns_to_go(
+    episodes: Episodes, discount: float, absorbing_end: bool = False
+) -> np.ndarray:
+    """(N,) R_k = sum_h gamma^h r_{k+h} to the episode's end (plus the absorbing tail)."""
+    rtg = np.zeros(episodes.num_steps, dtype=np.float64)
+    rewards = episodes.rewards.astype(np.float64)
+    for start, length in zip(episodes.starts, episodes.lengths):
+        end = start + length
+        tail = 0.0
+        if absorbing_end and not episodes.terminals[end - 1] and discount < 1.0:
+            # Value of the absorbing state after the last step: r_last / (1 - gamma).
+            tail = rewards[end - 1] / (1.0 - discount)
+        running = tail
+        for i in range(end - 1, start - 1, -1):
+            running = rewards[i] + discount * running
+            rtg[i] = running
+    return rtg
+
+
+@dataclass
+class WindowBatch:
+    """One training batch; states are normalised."""
+
+    plans: torch.Tensor  # (B, H, obs_dim) clean jump-step windows x_1
+    returns: torch.Tensor  # (B,) critic targets scaled to [-1, 1]
+    id_states: torch.Tensor  # (B, obs_dim) s_k for inverse dynamics
+    id_next_states: torch.Tensor  # (B, obs_dim) s_{k+M}
+    id_actions: torch.Tensor  # (B, act_dim) a_k (not normalised)
+
+
+class WindowDataset:
+    """Samples jump-step windows, critic targets and inverse-dynamics tuples."""
+
+    def __init__(
+        self,
+        episodes: Episodes,
+        horizon: int,
+        stride: int,
+        discount: float,
+        absorbing_end: bool = False,
+        normalizer: Normalizer | None = None,
+        return_scaler: ReturnScaler | None = None,
+    ):
+        if horizon < 2 or stride < 1:
+            raise ValueError(f"need horizon H >= 2 and stride M >= 1, got H={horizon} M={stride}")
+        longest = int(episodes.lengths.max())
+        if longest <= stride:
+            raise DatasetError(
+                f"{episodes.source}: H={horizon}, M={stride} fit no episode: the longest "
+                f"has {longest} steps but stride M needs at least {stride + 1}; lower --stride"
+            )
+        self.horizon = horizon
+        self.stride = stride
+        self.obs_dim = episodes.obs_dim
+        self.action_dim = episodes.action_dim
+        self.normalizer = normalizer or Normalizer.fit(episodes.observations)
+        rtg = returns_to_go(episodes, discount, absorbing_end)
+        self.return_scaler = return_scaler or ReturnScaler(float(rtg.min()), float(rtg.max()))
+        self.raw_returns = rtg
+        # Tensors gathered from at every batch.
+        self._states = self.normalizer.normalize(torch.from_numpy(episodes.observations))
+        self._actions = torch.from_numpy(episodes.actions)
+        self._returns = self.return_scaler.scale(torch.from_numpy(rtg)).float()
+        last = np.repeat(episodes.starts + episodes.lengths - 1, episodes.lengths)
+        self._episode_last = torch.from_numpy(last)  # (N,) last index of each step's episode
+        self._offsets = torch.arange(horizon) * stride  # (H,)
+        # Inverse dynamics needs s_{k+M} inside k's episode.
+        self._id_steps = torch.from_numpy(np.flatnonzero(np.arange(len(last)) + stride <= last))
+
+    def __len__(self) -> int:
+        return len(self._states)
+
+    def window_indices(self, starts: torch.Tensor) -> torch.Tensor:
+        """(B,) window starts -> (B, H) state indices, padded with the episode's last state."""
+        return torch.minimum(starts[:, None] + self._offsets, self._episode_last[starts][:, None])
+
+    def sample(self, batch_size: int, generator: torch.Generator) -> WindowBatch:
+        starts = torch.randint(len(self), (batch_size,), generator=generator)
+        plans = self._states[self.window_indices(starts)]
+        pick = torch.randint(len(self._id_steps), (batch_size,), generator=generator)
+        k = self._id_steps[pick]
+        return WindowBatch(
+            plans=plans,
+            returns=self._returns[starts],
+            id_states=self._states[k],
+            id_next_states=self._states[k + self.stride],
+            id_actions=self._actions[k],
+        )

@@ -1,0 +1,229 @@
+"""Jump-step windows, returns-to-go, scaling and sampling on hand-built episodes."""
+
+from __future__ import annotations
+
+import json
+
+import numpy as np
+import pytest
+import torch
+
+from stp.data.episodes import DatasetError, Episodes
+from stp.data.windows import Normalizer, ReturnScaler, WindowDataset, returns_to_go
+
+# Three episodes: steps 0..3 (ends terminal), 4..9 (ends on a timeout), 10..12 (trailing,
+# no flag). Observation i is (i, 10 * episode + i^2 / 10), so every row is unique.
+LENGTHS = [4, 6, 3]
+N = sum(LENGTHS)
+EPISODE = np.repeat(np.arange(3), LENGTHS)
+REWARDS = np.array([1, 2, 3, 4, 0, 1, 0, 2, 0, 1, 3, 0, 5], dtype=np.float32)
+SOURCE = "hand-built.hdf5"
+
+
+def _episodes() -> Episodes:
+    steps = np.arange(N, dtype=np.float64)
+    observations = np.stack([steps, 10.0 * EPISODE + steps**2 / 10], axis=1)
+    actions = np.stack([np.sin(steps), np.cos(steps), steps / N], axis=1)
+    terminals = np.zeros(N, bool)
+    terminals[3] = True
+    ends = np.zeros(N, bool)
+    ends[9] = True
+    return Episodes.from_flat(observations, actions, REWARDS, terminals, ends, source=SOURCE)
+
+
+@pytest.fixture
+def episodes() -> Episodes:
+    return _episodes()
+
+
+def test_from_flat_boundaries(episodes: Episodes) -> None:
+    np.testing.assert_array_equal(episodes.starts, [0, 4, 10])
+    np.testing.assert_array_equal(episodes.lengths, LENGTHS)
+    np.testing.assert_array_equal(episodes.episode_ids, EPISODE)
+
+
+def test_window_indices_pad_with_last_state(episodes: Episodes) -> None:
+    ds = WindowDataset(episodes, horizon=3, stride=2, discount=0.5)
+    idx = ds.window_indices(torch.arange(N))
+    assert idx.shape == (N, 3)
+    expected = {
+        0: [0, 2, 3],
+        1: [1, 3, 3],
+        2: [2, 3, 3],
+        3: [3, 3, 3],
+        4: [4, 6, 8],
+        5: [5, 7, 9],
+        8: [8, 9, 9],
+        9: [9, 9, 9],
+        10: [10, 12, 12],
+        12: [12, 12, 12],
+    }
+    for k, row in expected.items():
+        assert idx[k].tolist() == row, k
+    # Never leaves the start's episode, never goes backwards.
+    idx_np = idx.numpy()
+    assert np.all(EPISODE[idx_np] == EPISODE[:, None])
+    assert np.all(np.diff(idx_np, axis=1) >= 0)
+
+
+def test_window_indices_long_horizon(episodes: Episodes) -> None:
+    ds = WindowDataset(episodes, horizon=8, stride=3, discount=0.5)
+    idx = ds.window_indices(torch.tensor([4, 11]))
+    assert idx.tolist() == [[4, 7, 9, 9, 9, 9, 9, 9], [11, 12, 12, 12, 12, 12, 12, 12]]
+
+
+# Hand computation with gamma = 0.5, backwards within each episode.
+RTG = np.array([3.25, 4.5, 5.0, 4.0, 0.78125, 1.5625, 1.125, 2.25, 0.5, 1.0, 4.25, 2.5, 5.0])
+# Absorbing end: the last state's reward repeats forever, so the last step is worth
+# r_last / (1 - gamma) = r_last + gamma * r_last / (1 - gamma); here the tail equals r_last.
+# Episode 0 ends in a terminal state and gets no tail.
+RTG_ABSORBING = np.array([3.25, 4.5, 5.0, 4.0, 0.8125, 1.625, 1.25, 2.5, 1.0, 2.0, 5.5, 5.0, 10.0])
+
+
+def test_returns_to_go_hand_computed(episodes: Episodes) -> None:
+    np.testing.assert_allclose(returns_to_go(episodes, 0.5), RTG)
+    direct = np.zeros(N)
+    for k in range(N):
+        end = episodes.starts[EPISODE[k]] + episodes.lengths[EPISODE[k]]
+        direct[k] = sum(0.5**h * REWARDS[k + h] for h in range(end - k))
+    np.testing.assert_allclose(RTG, direct)
+
+
+def test_returns_to_go_absorbing_end(episodes: Episodes) -> None:
+    gamma = 0.5
+    absorbing = returns_to_go(episodes, gamma, absorbing_end=True)
+    np.testing.assert_allclose(absorbing, RTG_ABSORBING)
+    plain = returns_to_go(episodes, gamma)
+    for e, (start, length) in enumerate(zip(episodes.starts, episodes.lengths, strict=True)):
+        last = start + length - 1
+        steps = np.arange(start, last + 1)
+        tail = 0.0 if e == 0 else gamma * REWARDS[last] / (1 - gamma)
+        np.testing.assert_allclose(absorbing[steps] - plain[steps], gamma ** (last - steps) * tail)
+        if e > 0:  # repeating r_last forever
+            np.testing.assert_allclose(absorbing[last], REWARDS[last] / (1 - gamma))
+
+
+def test_returns_to_go_other_discount(episodes: Episodes) -> None:
+    gamma = 0.9
+    absorbing = returns_to_go(episodes, gamma, absorbing_end=True)
+    # Trailing episode r = (3, 0, 5), then 5 forever.
+    np.testing.assert_allclose(absorbing[12], 5 / (1 - gamma))
+    np.testing.assert_allclose(absorbing[10], 3 + gamma**2 * 5 / (1 - gamma))
+    # gamma = 1 has no finite tail: plain returns.
+    np.testing.assert_allclose(
+        returns_to_go(episodes, 1.0, absorbing_end=True), returns_to_go(episodes, 1.0)
+    )
+
+
+def test_return_scaler_maps_min_max(episodes: Episodes) -> None:
+    ds = WindowDataset(episodes, horizon=3, stride=2, discount=0.5, absorbing_end=True)
+    assert ds.return_scaler.low == pytest.approx(RTG_ABSORBING.min())
+    assert ds.return_scaler.high == pytest.approx(RTG_ABSORBING.max())
+    np.testing.assert_allclose(ds.raw_returns, RTG_ABSORBING)
+    scaled = ds.return_scaler.scale(torch.tensor([RTG_ABSORBING.min(), RTG_ABSORBING.max()]))
+    np.testing.assert_allclose(scaled.numpy(), [-1.0, 1.0], atol=1e-7)
+    scaler = ReturnScaler(2.0, 6.0)
+    np.testing.assert_allclose(scaler.scale(torch.tensor([2.0, 4.0, 6.0])).numpy(), [-1, 0, 1])
+    assert ReturnScaler.from_state_dict(json.loads(json.dumps(scaler.state_dict()))) == scaler
+
+
+def _rows(ds: WindowDataset, states: torch.Tensor, raw: np.ndarray) -> np.ndarray:
+    """Which raw observation each normalised state is (they are all distinct)."""
+    unnorm = ds.normalizer.unnormalize(states).numpy().reshape(-1, raw.shape[1])
+    dist = np.linalg.norm(unnorm[:, None, :] - raw[None, :, :], axis=-1)
+    rows = dist.argmin(axis=1)
+    assert np.all(dist[np.arange(len(rows)), rows] < 1e-4)
+    return rows.reshape(states.shape[:-1])
+
+
+def test_sample_shapes_and_consistency(episodes: Episodes) -> None:
+    horizon, stride, batch = 3, 2, 64
+    ds = WindowDataset(episodes, horizon=horizon, stride=stride, discount=0.5, absorbing_end=True)
+    assert len(ds) == N
+    b = ds.sample(batch, torch.Generator().manual_seed(0))
+    assert b.plans.shape == (batch, horizon, 2)
+    assert b.returns.shape == (batch,)
+    assert b.id_states.shape == (batch, 2)
+    assert b.id_next_states.shape == (batch, 2)
+    assert b.id_actions.shape == (batch, 3)
+    for t in (b.plans, b.returns, b.id_states, b.id_next_states, b.id_actions):
+        assert t.dtype == torch.float32
+    assert b.returns.min() >= -1 - 1e-6 and b.returns.max() <= 1 + 1e-6
+
+    raw = episodes.observations
+    # Plans are windows of the normalised states, starting anywhere.
+    plan_rows = _rows(ds, b.plans, raw)
+    np.testing.assert_array_equal(plan_rows, ds.window_indices(torch.from_numpy(plan_rows[:, 0])))
+    expected_returns = ds.return_scaler.scale(torch.from_numpy(RTG_ABSORBING[plan_rows[:, 0]]))
+    np.testing.assert_allclose(b.returns.numpy(), expected_returns.numpy(), atol=1e-6)
+    # Inverse-dynamics tuples: s_k, s_{k+M} in the same episode, a_k raw.
+    k = _rows(ds, b.id_states, raw)
+    nxt = _rows(ds, b.id_next_states, raw)
+    np.testing.assert_array_equal(nxt, k + stride)
+    np.testing.assert_array_equal(EPISODE[nxt], EPISODE[k])
+    np.testing.assert_allclose(b.id_actions.numpy(), episodes.actions[k])
+    # Every valid k (k + M inside its episode) is reachable, no others.
+    valid = {i for i in range(N) if i + stride < N and EPISODE[i + stride] == EPISODE[i]}
+    many = ds.sample(2000, torch.Generator().manual_seed(1))
+    assert set(_rows(ds, many.id_states, raw).tolist()) == valid
+
+
+def test_sample_repeatable_with_generator(episodes: Episodes) -> None:
+    ds = WindowDataset(episodes, horizon=4, stride=1, discount=0.5)
+    a = ds.sample(32, torch.Generator().manual_seed(7))
+    b = ds.sample(32, torch.Generator().manual_seed(7))
+    c = ds.sample(32, torch.Generator().manual_seed(8))
+    for name in ("plans", "returns", "id_states", "id_next_states", "id_actions"):
+        assert torch.equal(getattr(a, name), getattr(b, name)), name
+    assert not torch.equal(a.plans, c.plans)
+
+
+def test_stride_that_fits_no_episode(episodes: Episodes) -> None:
+    # Longest episode has 6 steps: M = 5 fits exactly once (k = 4), M = 6 fits none.
+    ds = WindowDataset(episodes, horizon=2, stride=5, discount=0.5)
+    b = ds.sample(16, torch.Generator().manual_seed(0))
+    assert set(_rows(ds, b.id_states, episodes.observations).tolist()) == {4}
+    for stride in (6, 50):
+        with pytest.raises(DatasetError) as info:
+            WindowDataset(episodes, horizon=4, stride=stride, discount=0.5)
+        message = str(info.value)
+        assert SOURCE in message
+        assert "lower --stride" in message
+        assert f"M={stride}" in message and "\n" not in message
+
+
+def test_bad_horizon_or_stride(episodes: Episodes) -> None:
+    with pytest.raises(ValueError, match="H=1"):
+        WindowDataset(episodes, horizon=1, stride=1, discount=0.5)
+    with pytest.raises(ValueError, match="M=0"):
+        WindowDataset(episodes, horizon=4, stride=0, discount=0.5)
+
+
+def test_normalizer_fit_and_state_dict_roundtrip(episodes: Episodes) -> None:
+    norm = Normalizer.fit(episodes.observations)
+    x = torch.from_numpy(episodes.observations)
+    z = norm.normalize(x)
+    np.testing.assert_allclose(z.mean(0).numpy(), 0.0, atol=1e-5)
+    np.testing.assert_allclose(z.std(0, unbiased=False).numpy(), 1.0, atol=1e-5)
+    np.testing.assert_allclose(norm.unnormalize(z).numpy(), episodes.observations, atol=1e-4)
+
+    state = json.loads(json.dumps(norm.state_dict()))
+    back = Normalizer.from_state_dict(state)
+    assert back.mean.dtype == np.float32 and back.std.dtype == np.float32
+    np.testing.assert_array_equal(back.mean, norm.mean)
+    np.testing.assert_array_equal(back.std, norm.std)
+    assert torch.equal(back.normalize(x), z)
+    # A constant dimension gets a floor on its std instead of dividing by zero.
+    constant = Normalizer.fit(np.ones((5, 2), np.float32))
+    assert np.all(constant.std > 0)
+    assert torch.isfinite(constant.normalize(torch.ones(3, 2))).all()
+
+
+def test_dataset_uses_given_normalizer_and_scaler(episodes: Episodes) -> None:
+    norm = Normalizer(np.zeros(2, np.float32), np.full(2, 2.0, np.float32))
+    scaler = ReturnScaler(0.0, 10.0)
+    ds = WindowDataset(episodes, 3, 2, 0.5, normalizer=norm, return_scaler=scaler)
+    assert ds.normalizer is norm and ds.return_scaler is scaler
+    b = ds.sample(8, torch.Generator().manual_seed(0))
+    rows = _rows(ds, b.plans[:, 0], episodes.observations)
+    np.testing.assert_allclose(b.plans[:, 0].numpy(), episodes.observations[rows] / 2.0)
