@@ -37,7 +37,7 @@ class ShortcutObjectiveConfig:
     step_sampling: Literal["loguniform", "dyadic", "dyadic+thirds"] = "loguniform"  # see doc
     min_step: float = 1.0 / 128  # smallest half step d (the thirds family reaches min_step/3)
     target_clip: float = 4.0  # bootstrap targets are clipped to [-clip, clip]
-    ema_targets: bool = False  # bootstrap targets from the EMA network (True) or the online one
+    ema_targets: bool = True  # bootstrap targets from the EMA network (True) or the online one
 
 
 @dataclass
