@@ -104,7 +104,9 @@ class Episodes:
         if n:
             ends[-1] = True
         last = np.flatnonzero(ends)
-        starts = np.concatenate([[0], last[:-1] + 1]).astype(np.int64) if n else np.zeros(0, np.int64)
+        starts = (
+            np.concatenate([[0], last[:-1] + 1]).astype(np.int64) if n else np.zeros(0, np.int64)
+        )
         lengths = (last + 1 - starts).astype(np.int64)
         return cls(
             observations=np.asarray(observations, dtype=np.float32),
@@ -127,7 +129,7 @@ class Episodes:
             actions=np.concatenate([p.actions for p in parts]),
             rewards=np.concatenate([p.rewards for p in parts]),
             terminals=np.concatenate([p.terminals for p in parts]),
-            starts=np.concatenate([p.starts + o for p, o in zip(parts, offsets)]),
+            starts=np.concatenate([p.starts + o for p, o in zip(parts, offsets, strict=False)]),
             lengths=np.concatenate([p.lengths for p in parts]),
             source=source,
         )

@@ -81,7 +81,7 @@ def _to_pointmaze_task(task: TaskSpec, episodes: Episodes, from_d4rl_frame: bool
     obs, act = episodes.observations, episodes.actions
     if from_d4rl_frame:
         obs, act = d4rl_maze_to_pointmaze(obs, act, layout.rows, layout.cols)
-    rewards = (np.linalg.norm(obs[:, :2] - layout.goal_xy, axis=1) <= D4RL_GOAL_RADIUS)
+    rewards = np.linalg.norm(obs[:, :2] - layout.goal_xy, axis=1) <= D4RL_GOAL_RADIUS
     return dataclasses.replace(
         episodes,
         observations=obs.astype(np.float32),

@@ -70,13 +70,11 @@ class ReturnScaler:
         return cls(float(state["low"]), float(state["high"]))
 
 
-def returns_to_go(
-    episodes: Episodes, discount: float, absorbing_end: bool = False
-) -> np.ndarray:
+def returns_to_go(episodes: Episodes, discount: float, absorbing_end: bool = False) -> np.ndarray:
     """(N,) R_k = sum_h gamma^h r_{k+h} to the episode's end (plus the absorbing tail)."""
     rtg = np.zeros(episodes.num_steps, dtype=np.float64)
     rewards = episodes.rewards.astype(np.float64)
-    for start, length in zip(episodes.starts, episodes.lengths):
+    for start, length in zip(episodes.starts, episodes.lengths, strict=False):
         end = start + length
         tail = 0.0
         if absorbing_end and not episodes.terminals[end - 1] and discount < 1.0:
