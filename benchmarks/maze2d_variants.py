@@ -147,6 +147,12 @@ def main() -> None:
     parser.add_argument("--steps", type=int, default=6000, help="training steps per run")
     parser.add_argument("--episodes", type=int, default=50)
     parser.add_argument("--root", type=Path, default=Path("runs/bench"))
+    parser.add_argument(
+        "--many-step-episodes",
+        type=int,
+        default=None,
+        help="episodes for the K=20 row (default: --episodes); it is slow",
+    )
     parser.add_argument("--baselines", action="store_true", help="add d3rlpy BC and IQL")
     parser.add_argument("--baseline-steps", type=int, default=20_000)
     parser.add_argument("--only-baselines", action="store_true")
@@ -178,9 +184,11 @@ def main() -> None:
         ("flow matching K=3", fm_run, fm_seconds, PlannerConfig(sampling_steps=3)),
         ("flow matching K=20", fm_run, fm_seconds, PlannerConfig(sampling_steps=20)),
     ]
+    many_step = args.many_step_episodes or args.episodes
     rows = []
     for label, run_dir, seconds, planner in variants:
-        result = evaluated(run_dir, planner, args.episodes)
+        episodes = many_step if planner.sampling_steps == 20 else args.episodes
+        result = evaluated(run_dir, planner, episodes)
         per_action = result["seconds_per_planner_call"] / result["environments_per_call"]
         rows.append(
             {
