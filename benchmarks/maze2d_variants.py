@@ -132,11 +132,9 @@ def evaluated(run_dir: Path, planner: PlannerConfig, episodes: int) -> dict:
     task = get_task(run.task)
     steps = planner.sampling_steps or task.sampling_steps
     label = variant_label(planner, steps, planner.candidates or task.candidates)
-    cached = run_dir / "eval" / f"{label}.json"
+    cached = run_dir / "eval" / f"{label}-n{episodes}-seed0.json"
     if cached.exists():
-        result = json.loads(cached.read_text())
-        if result["episodes"] == episodes and result["seed"] == 0:
-            return result
+        return json.loads(cached.read_text())
     _, out = evaluate_run(run_dir, planner, episodes=episodes)
     return json.loads(out.read_text())
 

@@ -18,7 +18,7 @@ def test_train_then_evaluate_is_reproducible(tiny_config: TrainConfig):
     planner = PlannerConfig(candidates=4)
     first, out = evaluate_run(run_dir, planner, episodes=3, parallel=2, progress=False)
     saved = json.loads(out.read_text())
-    assert out.name == "K3-C4-warm-fea5.json"
+    assert out.name == "K3-C4-warm-fea5-n3-seed0.json"
     assert saved["episodes"] == 3 and len(saved["returns"]) == 3
     assert saved["protocol"].startswith("D4RL")
     assert out.with_suffix(".png").is_file()

@@ -17,6 +17,10 @@ from stp.training.run_dir import load_run
 def variant_label(config: PlannerConfig, steps: int, candidates: int) -> str:
     """A file-name-safe name of the planner settings, e.g. K3-C30-warm-fea5."""
     label = f"K{steps}-C{candidates}-{'warm' if config.warm_start else 'nowarm'}"
+    if config.warm_start and config.warm_start_t != 0.3:
+        label += f"{config.warm_start_t:g}"
+    if config.noise_seed:
+        label += f"-noise{config.noise_seed}"
     return label + (f"-fea{config.feasibility_weight:g}" if config.feasibility else "-nofea")
 
 
@@ -53,7 +57,8 @@ def evaluate_run(
     summary = summarize(run.task, result.returns, result.successes)
     out_dir = Path(run_dir) / "eval"
     out_dir.mkdir(parents=True, exist_ok=True)
-    out = out_dir / f"{label}.json"
+    # Episodes and seed are in the name so a different evaluation never overwrites this one.
+    out = out_dir / f"{label}-n{episodes}-seed{seed}.json"
     payload = {
         **summary.to_dict(),
         "protocol": "D4RL: normalised plain sum of rewards per episode",
