@@ -37,7 +37,9 @@ def evaluate_run(
     if episodes < 1 or parallel < 1:
         raise ValueError(f"need --episodes >= 1 and --parallel >= 1, got {episodes}, {parallel}")
     run = load_run(Path(run_dir))
-    env_dim = run.task.make_env().observation_space.shape[0]
+    probe = run.task.make_env()
+    env_dim = probe.observation_space.shape[0]
+    probe.close()
     if env_dim != len(run.normalizer.mean):
         raise ValueError(
             f"{run_dir} was trained on {len(run.normalizer.mean)}-dim observations but "
