@@ -21,10 +21,22 @@ def machine() -> dict:
     }
 
 
-def save(name: str, rows: list[dict]) -> Path:
+def matmul_flops(size: int = 1024, repeats: int = 20) -> float:
+    """This machine's fp32 matmul FLOP/s at torch's current thread count: the yardstick."""
+    a, b = torch.randn(size, size), torch.randn(size, size)
+    a @ b
+    tick = time.perf_counter()
+    for _ in range(repeats):
+        a @ b
+    return 2 * size**3 * repeats / (time.perf_counter() - tick)
+
+
+def save(name: str, rows: list[dict], **extra: object) -> Path:
+    """Write rows (and any run-wide measurements in `extra`) to out/<name>.json."""
     OUT.mkdir(parents=True, exist_ok=True)
     path = OUT / f"{name}.json"
-    path.write_text(json.dumps({"machine": machine(), "rows": rows}, indent=2) + "\n")
+    payload = {"machine": machine(), **extra, "rows": rows}
+    path.write_text(json.dumps(payload, indent=2) + "\n")
     return path
 
 
@@ -32,6 +44,9 @@ def table(rows: list[dict]) -> str:
     keys = list(rows[0])
     lines = ["| " + " | ".join(keys) + " |", "|" + " --- |" * len(keys)]
     for row in rows:
-        cells = [f"{v:.4g}" if isinstance(v, float) else str(v) for v in row.values()]
+        cells = [
+            "n/a" if v is None else f"{v:.4g}" if isinstance(v, float) else str(v)
+            for v in row.values()
+        ]
         lines.append("| " + " | ".join(cells) + " |")
     return "\n".join(lines)

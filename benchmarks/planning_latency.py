@@ -12,8 +12,7 @@ import argparse
 import time
 
 import numpy as np
-import torch
-from _common import save, table
+from _common import matmul_flops, save, table
 from torch.utils.flop_counter import FlopCounterMode
 
 from stp.data.windows import Normalizer, ReturnScaler
@@ -22,15 +21,6 @@ from stp.planning.planner import PlannerConfig, STPPlanner
 from stp.tasks import get_task
 from stp.training.config import TrainConfig, model_preset
 from stp.training.run_dir import TrainedRun
-
-
-def matmul_flops(size: int = 1024, repeats: int = 20) -> float:
-    a, b = torch.randn(size, size), torch.randn(size, size)
-    a @ b
-    tick = time.perf_counter()
-    for _ in range(repeats):
-        a @ b
-    return 2 * size**3 * repeats / (time.perf_counter() - tick)
 
 
 def make_run(preset: str) -> TrainedRun:

@@ -8,135 +8,62 @@ K = 1, 3 and 20 (the many-step, Diffuser-style baseline); with --baselines d3rlp
 trained on the same file (in .venv-d3rlpy, see setup_d3rlpy.sh) and rolled out by the
 same loop. Runs are kept under runs/bench/ and are resumed, not retrained, when the
 script is run again.
+
+Speed: each planner row reports its per-action latency during the evaluation and the
+FLOP/s it achieved there (matmul-like FLOPs of one planner call, counted by torch's
+FlopCounterMode on the same run and batch, divided by the measured seconds per call),
+as a share of this machine's fp32 matmul FLOP/s measured at the start of the same run.
 """
 
 from __future__ import annotations
 
 import argparse
-import json
-import subprocess
-import time
-from dataclasses import dataclass
 from pathlib import Path
 
 import numpy as np
 import torch
-from _common import OUT, save, table
+from _common import OUT, matmul_flops, save, table
+from _d3rlpy import ALGOS, evaluate_baseline
+from _stp_runs import evaluated, trained
+from torch.utils.flop_counter import FlopCounterMode
 
-from stp.data.paths import generated_dataset_path
-from stp.data.sources import default_num_steps
-from stp.evaluation.evaluate import evaluate_run, variant_label
-from stp.evaluation.rollout import rollout
-from stp.evaluation.scores import summarize
-from stp.objectives.shortcut import ShortcutObjectiveConfig
-from stp.planning.planner import PlannerConfig
+from stp.planning.planner import PlannerConfig, STPPlanner
 from stp.tasks import get_task
-from stp.training.config import TrainConfig
-from stp.training.run_dir import RunPaths, read_config
-from stp.training.trainer import train
-
-D3RLPY_PYTHON = Path(".venv-d3rlpy/bin/python")
+from stp.training.run_dir import load_run
 
 
-@dataclass
-class PolicyStep:
-    actions: np.ndarray  # (N, act_dim)
-
-
-class TorchScriptPolicy:
-    """A d3rlpy policy exported by save_policy (preprocessing included)."""
-
-    def __init__(self, path: Path, low: np.ndarray, high: np.ndarray):
-        self.module = torch.jit.load(str(path))
-        self.low, self.high = low, high
-
-    def act(self, observations: np.ndarray) -> PolicyStep:
-        with torch.inference_mode():
-            actions = self.module(torch.as_tensor(observations, dtype=torch.float32)).numpy()
-        return PolicyStep(np.clip(actions, self.low, self.high))
-
-
-def d3rlpy_rows(task_name: str, steps: int, episodes: int, root: Path) -> list[dict]:
-    task = get_task(task_name)
-    data = generated_dataset_path(task.name, default_num_steps(task), 0)
+def d3rlpy_rows(task: str, steps: int, episodes: int, root: Path) -> list[dict]:
     rows = []
-    for algo in ("bc", "iql"):
-        out = root / f"{task.name}-d3rlpy-{algo}"
-        if not (out / "policy.pt").exists():
-            subprocess.run(
-                [
-                    str(D3RLPY_PYTHON),
-                    "benchmarks/d3rlpy_train.py",
-                    "--data",
-                    str(data),
-                    "--algo",
-                    algo,
-                    "--steps",
-                    str(steps),
-                    "--out",
-                    str(out),
-                ],
-                check=True,
-            )
-        seconds = json.loads((out / "train_seconds.json").read_text())["seconds"]
-        result = rollout(
-            task,
-            lambda _, space, out=out: TorchScriptPolicy(out / "policy.pt", space.low, space.high),
-            episodes,
-        )
-        summary = summarize(task, result.returns, result.successes)
+    for algo in ALGOS:
+        result = evaluate_baseline(task, algo, steps, 0, episodes, root)
+        summary = result.summary
         rows.append(
             {
                 "variant": f"d3rlpy {algo.upper()} ({steps} steps)",
-                "task": task.name,
+                "task": task,
                 "episodes": summary.episodes,
                 "score": f"{summary.score_mean:.1f} ± {summary.score_sem:.1f}",
                 "success": summary.success_rate,
-                "ms_per_action": 1000
-                * result.policy_seconds
-                / max(result.policy_calls, 1)
-                / min(50, episodes),
-                "train_minutes": seconds / 60,
+                "ms_per_action": 1000 * result.seconds_per_action,
+                "train_minutes": result.train_seconds / 60,
+                "GFLOP_per_s": None,
+                "share_of_matmul_peak": None,
             }
         )
         print(rows[-1], flush=True)
     return rows
 
 
-def trained(task: str, name: str, lambda_sc: float, steps: int, root: Path) -> tuple[Path, float]:
-    """Train (or resume) a run; returns its directory and total training seconds."""
-    run_dir = root / f"{task}-{name}"
-    timing = run_dir / "train_seconds.json"
-    spent = json.loads(timing.read_text())["seconds"] if timing.exists() else 0.0
-    done = RunPaths(run_dir).last.exists() and read_config(run_dir).steps == steps
-    tick = time.perf_counter()
-    if RunPaths(run_dir).last.exists():
-        train(resume=run_dir)
-    else:
-        config = TrainConfig(
-            task=task,
-            steps=steps,
-            run_dir=run_dir,
-            objective=ShortcutObjectiveConfig(lambda_sc=lambda_sc),
-        )
-        train(config)
-    if not done or not timing.exists():
-        spent += time.perf_counter() - tick
-        timing.write_text(json.dumps({"seconds": spent}) + "\n")
-    return run_dir, spent
-
-
-def evaluated(run_dir: Path, planner: PlannerConfig, episodes: int) -> dict:
-    """The run's evaluation JSON for these settings, computed only if not there yet."""
-    run = read_config(run_dir)
-    task = get_task(run.task)
-    steps = planner.sampling_steps or task.sampling_steps
-    label = variant_label(planner, steps, planner.candidates or task.candidates)
-    cached = run_dir / "eval" / f"{label}-n{episodes}-seed0.json"
-    if cached.exists():
-        return json.loads(cached.read_text())
-    _, out = evaluate_run(run_dir, planner, episodes=episodes)
-    return json.loads(out.read_text())
+def planner_call_flops(run_dir: Path, planner: PlannerConfig, n_env: int) -> int:
+    """Matmul-like FLOPs of one planner call over `n_env` environments (weights and
+    observations do not change the count, so random observations stand in)."""
+    run = load_run(run_dir)
+    space = run.task.make_env().action_space
+    policy = STPPlanner(run, planner, space.low, space.high)
+    obs = np.random.default_rng(0).normal(size=(n_env, len(run.normalizer.mean)))
+    with FlopCounterMode(display=False) as counter:
+        policy.act(obs)
+    return counter.get_total_flops()
 
 
 def main() -> None:
@@ -155,6 +82,8 @@ def main() -> None:
     parser.add_argument("--baseline-steps", type=int, default=20_000)
     parser.add_argument("--only-baselines", action="store_true")
     args = parser.parse_args()
+    peak = matmul_flops()
+    print(f"fp32 matmul (1024^3, {torch.get_num_threads()} threads): {peak / 1e9:.1f} GFLOP/s")
     if args.only_baselines:
         rows = d3rlpy_rows(args.task, args.baseline_steps, args.episodes, args.root)
         print(table(rows))
@@ -192,7 +121,9 @@ def main() -> None:
     for label, run_dir, seconds, planner in variants:
         episodes = many_step if planner.sampling_steps == 20 else args.episodes
         result = evaluated(run_dir, planner, episodes)
-        per_action = result["seconds_per_planner_call"] / result["environments_per_call"]
+        per_call = result["seconds_per_planner_call"]
+        per_action = per_call / result["environments_per_call"]
+        flops = planner_call_flops(run_dir, planner, result["environments_per_call"])
         rows.append(
             {
                 "variant": label,
@@ -202,15 +133,17 @@ def main() -> None:
                 "success": result["success_rate"],
                 "ms_per_action": 1000 * per_action,
                 "train_minutes": seconds / 60,
+                "GFLOP_per_s": flops / per_call / 1e9,
+                "share_of_matmul_peak": flops / per_call / peak,
             }
         )
         print(rows[-1], flush=True)
     if args.baselines:
         rows += d3rlpy_rows(args.task, args.baseline_steps, args.episodes, args.root)
-    markdown = table(rows)
+    markdown = table(rows) + f"\n\nfp32 matmul (1024^3): {peak / 1e9:.1f} GFLOP/s"
     print(markdown)
     (OUT / f"variants_{args.task}.md").write_text(markdown + "\n")
-    print(f"saved {save(f'variants_{args.task}', rows)}")
+    print(f"saved {save(f'variants_{args.task}', rows, matmul_flops_per_s=peak)}")
 
 
 if __name__ == "__main__":

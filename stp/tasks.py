@@ -35,6 +35,7 @@ class TaskSpec:
     absorbing_end: bool = False  # critic treats an episode's last state as absorbing (mazes)
     terminal_penalty: float = 0.0  # added to a terminal step's reward in the critic target
     relative_xy: bool = False  # inverse dynamics ignores the absolute position (mazes)
+    reports_success: bool = True  # the env sets info["success"]; False prints success n/a
     env_kwargs: dict = field(default_factory=dict)  # extra gym.make arguments
 
     def normalize_score(self, episode_return: float) -> float:
@@ -160,6 +161,7 @@ def _build_registry() -> dict[str, TaskSpec]:
                     # whose H / M table STP uses: gamma 0.997 and -100 on falling.
                     discount=0.997,
                     terminal_penalty=-100.0,
+                    reports_success=False,  # a score, not a goal
                 )
             )
     # D4RL: kitchen-mixed is KitchenMicrowaveKettleBottomBurnerLightV0, kitchen-partial
@@ -185,6 +187,8 @@ def _build_registry() -> dict[str, TaskSpec]:
                 minari_id=f"D4RL/kitchen/{kind}-v2",
                 generator=None,
                 env_kwargs={"tasks_to_complete": kitchen_goal},
+                # FrankaKitchen-v1 reports completed subtasks, not info["success"].
+                reports_success=False,
             )
         )
     adroit_refs = {

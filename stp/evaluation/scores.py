@@ -17,8 +17,8 @@ class ScoreSummary:
     score_sem: float  # its standard error (sample std / sqrt(n))
     return_mean: float  # raw sum of rewards, mean over episodes
     return_sem: float
-    # Share of episodes whose env reported success (mazes: reached the goal); None for
-    # tasks without a success notion (locomotion).
+    # Share of episodes whose env reported success (mazes: reached the goal); None where
+    # the env reports none (TaskSpec.reports_success: locomotion, kitchen).
     success_rate: float | None
 
     def to_dict(self) -> dict:
@@ -39,7 +39,7 @@ def summarize(task: TaskSpec, returns: np.ndarray, successes: np.ndarray) -> Sco
         score_sem=standard_error(scores),
         return_mean=float(returns.mean()),
         return_sem=standard_error(returns),
-        success_rate=None if task.domain == "locomotion" else float(np.mean(successes)),
+        success_rate=float(np.mean(successes)) if task.reports_success else None,
     )
 
 

@@ -60,9 +60,16 @@ def test_success_rate_for_maze_is_mean_of_successes() -> None:
     assert none.success_rate == 0.0
 
 
-def test_success_rate_is_none_for_locomotion() -> None:
-    summary = summarize(get_task("hopper-medium"), np.arange(3.0), np.ones(3, dtype=bool))
+@pytest.mark.parametrize("task", ["hopper-medium", "halfcheetah-medium-replay", "kitchen-mixed"])
+def test_success_rate_is_none_where_the_env_reports_no_success(task: str) -> None:
+    summary = summarize(get_task(task), np.arange(3.0), np.ones(3, dtype=bool))
     assert summary.success_rate is None
+
+
+@pytest.mark.parametrize("task", ["antmaze-medium-play", "pen-expert"])
+def test_goal_tasks_report_a_success_rate(task: str) -> None:
+    summary = summarize(get_task(task), np.arange(2.0), np.array([True, False]))
+    assert summary.success_rate == pytest.approx(0.5)
 
 
 def _summary(success_rate: float | None) -> ScoreSummary:

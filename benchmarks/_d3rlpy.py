@@ -1,0 +1,87 @@
+"""d3rlpy's BC and IQL as baselines: trained in .venv-d3rlpy, rolled out by our loop.
+
+d3rlpy pins gymnasium 1.0.0, which gymnasium-robotics refuses, so training runs in its
+own venv (`bash benchmarks/setup_d3rlpy.sh`) by `d3rlpy_train.py`, which exports a
+TorchScript policy; evaluation loads that policy here, under the project's protocol.
+"""
+
+from __future__ import annotations
+
+import json
+import subprocess
+from dataclasses import dataclass
+from pathlib import Path
+
+import numpy as np
+import torch
+
+from stp.data.paths import generated_dataset_path
+from stp.data.sources import default_num_steps
+from stp.evaluation.rollout import rollout
+from stp.evaluation.scores import ScoreSummary, summarize
+from stp.tasks import get_task
+
+D3RLPY_PYTHON = Path(".venv-d3rlpy/bin/python")
+ALGOS = ("bc", "iql")
+
+
+@dataclass
+class PolicyStep:
+    actions: np.ndarray  # (N, act_dim)
+
+
+class TorchScriptPolicy:
+    """A d3rlpy policy exported by save_policy (preprocessing included)."""
+
+    def __init__(self, path: Path, low: np.ndarray, high: np.ndarray):
+        self.module = torch.jit.load(str(path))
+        self.low, self.high = low, high
+
+    def act(self, observations: np.ndarray) -> PolicyStep:
+        with torch.inference_mode():
+            actions = self.module(torch.as_tensor(observations, dtype=torch.float32)).numpy()
+        return PolicyStep(np.clip(actions, self.low, self.high))
+
+
+@dataclass
+class BaselineResult:
+    summary: ScoreSummary
+    train_seconds: float  # d3rlpy's fit() wall time (data loading excluded)
+    seconds_per_action: float  # policy time per environment step during evaluation
+
+
+def trained_policy(task_name: str, algo: str, steps: int, seed: int, root: Path) -> Path:
+    """Train `algo` on the task's generated data unless already done; returns its dir."""
+    if not D3RLPY_PYTHON.exists():
+        raise FileNotFoundError(
+            f"{D3RLPY_PYTHON} not found; run `bash benchmarks/setup_d3rlpy.sh` first"
+        )
+    task = get_task(task_name)
+    out = root / f"{task.name}-d3rlpy-{algo}-{steps}steps-seed{seed}"
+    if not (out / "policy.pt").exists():
+        data = generated_dataset_path(task.name, default_num_steps(task), 0)
+        command = [str(D3RLPY_PYTHON), "benchmarks/d3rlpy_train.py", "--data", str(data)]
+        command += ["--algo", algo, "--steps", str(steps), "--seed", str(seed)]
+        subprocess.run([*command, "--out", str(out)], check=True)
+    return out
+
+
+def evaluate_baseline(
+    task_name: str, algo: str, steps: int, seed: int, episodes: int, root: Path
+) -> BaselineResult:
+    """Train (if needed) and roll out one baseline over `episodes` seeded episodes."""
+    task = get_task(task_name)
+    out = trained_policy(task_name, algo, steps, seed, root)
+    parallel = min(50, episodes)
+    result = rollout(
+        task,
+        lambda _, space: TorchScriptPolicy(out / "policy.pt", space.low, space.high),
+        episodes,
+        parallel=parallel,
+        progress=False,
+    )
+    return BaselineResult(
+        summarize(task, result.returns, result.successes),
+        json.loads((out / "train_seconds.json").read_text())["seconds"],
+        result.policy_seconds / max(result.policy_calls, 1) / parallel,
+    )
