@@ -8,6 +8,7 @@ and its checks run once here, so bad data is refused the same way from any forma
 
 from __future__ import annotations
 
+import hashlib
 from dataclasses import dataclass
 
 import numpy as np
@@ -72,6 +73,13 @@ class Episodes:
     @property
     def action_dim(self) -> int:
         return self.actions.shape[1]
+
+    def fingerprint(self) -> str:
+        """A short hash of the steps, so a resumed run can tell that its data changed."""
+        digest = hashlib.blake2b(digest_size=8)
+        for array in (self.observations, self.actions, self.rewards, self.terminals):
+            digest.update(np.ascontiguousarray(array).tobytes())
+        return digest.hexdigest()
 
     @property
     def episode_ids(self) -> np.ndarray:

@@ -31,8 +31,10 @@ def load_checkpoint(path: Path) -> dict[str, Any]:
     return payload
 
 
-def check_compatible(payload: dict[str, Any], task: str, obs_dim: int, horizon: int) -> None:
-    """Refuse a checkpoint trained for another task or with other dimensions."""
+def check_compatible(
+    payload: dict[str, Any], task: str, obs_dim: int, horizon: int, data_fingerprint: str
+) -> None:
+    """Refuse a checkpoint trained for another task, other dimensions or other data."""
     meta = payload["meta"]
     if meta["task"] != task:
         raise CheckpointError(
@@ -42,4 +44,12 @@ def check_compatible(payload: dict[str, Any], task: str, obs_dim: int, horizon: 
         raise CheckpointError(
             f"checkpoint has obs_dim={meta['obs_dim']} H={meta['horizon']}, but this data gives "
             f"obs_dim={obs_dim} H={horizon}; start a new run directory"
+        )
+    # Checkpoints written before fingerprints existed carry none and are let through.
+    trained_on = meta.get("data_fingerprint")
+    if trained_on is not None and trained_on != data_fingerprint:
+        raise CheckpointError(
+            f"checkpoint was trained on other data (fingerprint {trained_on}, this data "
+            f"{data_fingerprint}): the dataset changed since the run started; resume with "
+            "its original data or start a new run directory"
         )

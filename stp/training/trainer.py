@@ -98,8 +98,9 @@ def train(
         generate_if_missing=True,
         progress=progress,
     )
+    data_fingerprint = episodes.fingerprint()
     if payload is not None:
-        check_compatible(payload, task.name, episodes.obs_dim, config.horizon)
+        check_compatible(payload, task.name, episodes.obs_dim, config.horizon, data_fingerprint)
     dataset = WindowDataset(
         episodes,
         config.horizon,
@@ -151,6 +152,7 @@ def train(
         "horizon": config.horizon,
         "stride": config.stride,
         "relative_xy": task.relative_xy,
+        "data_fingerprint": data_fingerprint,
     }
 
     def checkpoint(step: int) -> dict:

@@ -5,12 +5,14 @@ from __future__ import annotations
 import csv
 import dataclasses
 import json
+import shutil
 import signal
 import subprocess
 import sys
 import time
 from pathlib import Path
 
+import h5py
 import pytest
 import torch
 
@@ -106,6 +108,23 @@ def test_checkpoint_of_another_task_or_shape_is_refused(tiny_config: TrainConfig
     torch.save(payload, paths.last)
     with pytest.raises(CheckpointError, match="maze2d-large"):
         train(resume=run_dir, progress=False)
+
+
+def test_resume_on_changed_data_is_refused(tiny_config: TrainConfig, tmp_path: Path):
+    data_dir = tmp_path / "data"
+    shutil.copytree(tiny_config.data.data_dir, data_dir)
+    config = dataclasses.replace(
+        tiny_config, data=dataclasses.replace(tiny_config.data, data_dir=data_dir)
+    )
+    run_dir = train(config, progress=False)
+    train(resume=run_dir, steps=40, progress=False)  # same data: resumes
+    (data_file,) = data_dir.glob("maze2d-umaze-*.hdf5")
+    with h5py.File(data_file, "r+") as f:
+        f["rewards"][0] = 1.0 - f["rewards"][0]
+    before = RunPaths(run_dir).last.read_bytes()
+    with pytest.raises(CheckpointError, match="trained on other data"):
+        train(resume=run_dir, steps=50, progress=False)
+    assert RunPaths(run_dir).last.read_bytes() == before
 
 
 def test_nan_loss_stops_training_and_keeps_the_last_good_checkpoint(
