@@ -68,7 +68,13 @@ def planner_call_flops(run_dir: Path, planner: PlannerConfig, n_env: int) -> int
 
 def main() -> None:
     parser = argparse.ArgumentParser(description=__doc__)
-    parser.add_argument("--task", default="maze2d-umaze")
+    parser.add_argument(
+        "--tasks",
+        "--task",
+        nargs="+",
+        default=["maze2d-umaze", "maze2d-medium", "maze2d-large"],
+        help="tasks to run one after another (default: the three mazes)",
+    )
     parser.add_argument("--steps", type=int, default=6000, help="training steps per run")
     parser.add_argument("--episodes", type=int, default=50)
     parser.add_argument("--root", type=Path, default=Path("runs/bench"))
@@ -82,15 +88,28 @@ def main() -> None:
     parser.add_argument("--baseline-steps", type=int, default=20_000)
     parser.add_argument("--only-baselines", action="store_true")
     args = parser.parse_args()
-    peak = matmul_flops()
-    print(f"fp32 matmul (1024^3, {torch.get_num_threads()} threads): {peak / 1e9:.1f} GFLOP/s")
-    if args.only_baselines:
-        rows = d3rlpy_rows(args.task, args.baseline_steps, args.episodes, args.root)
-        print(table(rows))
-        print(f"saved {save(f'd3rlpy_{args.task}', rows)}")
-        return
-    stp_run, stp_seconds = trained(args.task, "stp", 1.0, args.steps, args.root)
-    fm_run, fm_seconds = trained(args.task, "flow-matching", 0.0, args.steps, args.root)
+    for task in args.tasks:
+        # The yardstick is measured again per task: this machine's speed drifts.
+        peak = matmul_flops()
+        print(f"fp32 matmul (1024^3, {torch.get_num_threads()} threads): {peak / 1e9:.1f} GFLOP/s")
+        if args.only_baselines:
+            rows = d3rlpy_rows(task, args.baseline_steps, args.episodes, args.root)
+            print(table(rows))
+            print(f"saved {save(f'd3rlpy_{task}', rows)}")
+        else:
+            rows = planner_rows(task, args, peak)
+            if args.baselines:
+                rows += d3rlpy_rows(task, args.baseline_steps, args.episodes, args.root)
+            markdown = table(rows) + f"\n\nfp32 matmul (1024^3): {peak / 1e9:.1f} GFLOP/s"
+            print(markdown)
+            (OUT / f"variants_{task}.md").write_text(markdown + "\n")
+            print(f"saved {save(f'variants_{task}', rows, matmul_flops_per_s=peak)}")
+
+
+def planner_rows(task: str, args: argparse.Namespace, peak: float) -> list[dict]:
+    """Train STP and flow matching on `task`, then evaluate every planner variant."""
+    stp_run, stp_seconds = trained(task, "stp", 1.0, args.steps, args.root)
+    fm_run, fm_seconds = trained(task, "flow-matching", 0.0, args.steps, args.root)
     variants = [
         ("STP K=1", stp_run, stp_seconds, PlannerConfig(sampling_steps=1)),
         ("STP K=2", stp_run, stp_seconds, PlannerConfig(sampling_steps=2)),
@@ -102,7 +121,7 @@ def main() -> None:
             PlannerConfig(sampling_steps=3, warm_start=False),
         ),
     ]
-    if get_task(args.task).domain == "maze2d":
+    if get_task(task).domain == "maze2d":
         variants.append(
             (
                 "STP K=3, no feasibility penalty",
@@ -127,7 +146,7 @@ def main() -> None:
         rows.append(
             {
                 "variant": label,
-                "task": args.task,
+                "task": task,
                 "episodes": result["episodes"],
                 "score": f"{result['score_mean']:.1f} ± {result['score_sem']:.1f}",
                 "success": result["success_rate"],
@@ -138,12 +157,7 @@ def main() -> None:
             }
         )
         print(rows[-1], flush=True)
-    if args.baselines:
-        rows += d3rlpy_rows(args.task, args.baseline_steps, args.episodes, args.root)
-    markdown = table(rows) + f"\n\nfp32 matmul (1024^3): {peak / 1e9:.1f} GFLOP/s"
-    print(markdown)
-    (OUT / f"variants_{args.task}.md").write_text(markdown + "\n")
-    print(f"saved {save(f'variants_{args.task}', rows, matmul_flops_per_s=peak)}")
+    return rows
 
 
 if __name__ == "__main__":
