@@ -51,6 +51,13 @@ def main() -> None:
     parser.add_argument("--episodes", type=int, default=20, help="evaluation episodes per seed")
     parser.add_argument("--baselines", action="store_true", help="add d3rlpy BC and IQL")
     parser.add_argument("--baseline-steps", type=int, default=20_000)
+    parser.add_argument(
+        "--baseline-seeds",
+        nargs="+",
+        type=int,
+        default=None,
+        help="training seeds of BC and IQL (default: --seeds); they cost more than STP here",
+    )
     parser.add_argument("--root", type=Path, default=Path("runs/bench"))
     parser.add_argument("--name", default="scores", help="output file name under out/")
     args = parser.parse_args()
@@ -70,7 +77,7 @@ def main() -> None:
         for algo in ALGOS:
             results = [
                 evaluate_baseline(task, algo, args.baseline_steps, seed, args.episodes, args.root)
-                for seed in args.seeds
+                for seed in args.baseline_seeds or args.seeds
             ]
             rows.append(
                 row(
