@@ -4,8 +4,10 @@ For N environments at once: sample C candidate plans each (one network call per
 shortcut step for all N x C plans), score them with the critic minus lambda_fea times
 the feasibility penalty, keep the best plan per environment and read the action off its
 first stride with the inverse dynamics model. The selected plan warm-starts the next
-step. It is reused as it is, not shifted: its tokens are M environment steps apart, so
-shifting by one token would skip M - 1 steps; token 0 is replaced by the new state.
+step. By default it is reused as it is (the paper does not shift it); token 0 is replaced
+by the new state. `warm_start_shift` moves it one environment step on first: its tokens
+are M steps apart, so each token moves 1/M of the way to the next (a whole token, which
+is exact, when M = 1; linear interpolation otherwise; the last token is held).
 """
 
 from __future__ import annotations
@@ -26,8 +28,8 @@ class PlannerConfig:
     candidates: int | None = None  # C; default: the task's (30)
     warm_start: bool = True  # warm-start from the previous selected plan
     warm_start_t: float = 0.3  # signal level of the warm start
-    # Shift the previous plan one token earlier before the warm start: exact when M = 1
-    # (its token 1 is the state now reached); off by default, as the paper is silent.
+    # Move the previous plan one environment step on before the warm start (1/M of a
+    # token; exact when M = 1); off by default, as the paper is silent.
     warm_start_shift: bool = False
     feasibility: bool = True  # subtract the wall penalty (mazes only)
     feasibility_weight: float = 5.0  # lambda_fea
@@ -38,6 +40,12 @@ class PlannerConfig:
         _require(self.candidates is None or self.candidates >= 1, "--candidates >= 1")
         _require(0.0 <= self.warm_start_t < 1.0, "--warm-start-t in [0, 1)")
         _require(self.feasibility_weight >= 0.0, "--feasibility-weight >= 0")
+
+
+def shift_one_step(plans: torch.Tensor, stride: int) -> torch.Tensor:
+    """(B, H, D) plans with tokens `stride` steps apart -> the same plans one step later."""
+    following = torch.cat([plans[:, 1:], plans[:, -1:]], dim=1)  # last token held
+    return plans + (following - plans) / stride
 
 
 def _require(ok: bool, what: str) -> None:
@@ -96,8 +104,8 @@ class STPPlanner:
         )  # (N*C, H, D)
         if self.config.warm_start and self.previous is not None:
             previous = self.previous
-            if self.config.warm_start_shift:  # (s_k, s_k+M, ...) -> (s_k+M, ..., last, last)
-                previous = torch.cat([previous[:, 1:], previous[:, -1:]], dim=1)
+            if self.config.warm_start_shift:
+                previous = shift_one_step(previous, self.run.stride)
             x_start = warm_start(
                 previous.repeat_interleave(c, dim=0), noise, self.config.warm_start_t
             )

@@ -8,7 +8,7 @@ from torch import nn
 import stp.planning.planner as planner_module
 from stp.data.windows import Normalizer, ReturnScaler
 from stp.models.networks import STPNetworks
-from stp.planning.planner import PlannerConfig, STPPlanner
+from stp.planning.planner import PlannerConfig, STPPlanner, shift_one_step
 from stp.planning.sampler import sample_plans, warm_start
 from stp.tasks import get_task
 from stp.training.config import ModelConfig, TrainConfig
@@ -243,13 +243,22 @@ def test_second_act_warm_starts_from_the_selected_plan(monkeypatch, use_warm_sta
         torch.testing.assert_close(c1["x_start"], noise[1])
 
 
-def test_shifted_warm_start_moves_the_previous_plan_one_token_earlier(monkeypatch):
-    planner, sampler, _ = wall_case_planner(monkeypatch, True, warm_start_shift=True)
+def test_shift_one_step_is_a_whole_token_for_stride_one_and_a_fraction_otherwise():
+    plans = torch.arange(2 * 4 * 3, dtype=torch.float32).view(2, 4, 3) ** 2
+    following = torch.cat([plans[:, 1:], plans[:, -1:]], dim=1)
+    torch.testing.assert_close(shift_one_step(plans, 1), following)
+    torch.testing.assert_close(shift_one_step(plans, 4), 0.75 * plans + 0.25 * following)
+    torch.testing.assert_close(shift_one_step(plans, 4)[:, -1], plans[:, -1])
+
+
+def test_shifted_warm_start_moves_the_previous_plan_one_step_on(monkeypatch):
+    planner, sampler, run = wall_case_planner(monkeypatch, True, warm_start_shift=True)
     obs = np.repeat(START, 2, axis=0)
     first = planner.act(obs)
     planner.act(obs)
     chosen = torch.as_tensor(first.candidates[np.arange(2), first.best])  # (N, H, D)
-    shifted = torch.cat([chosen[:, 1:], chosen[:, -1:]], dim=1)  # last token held
+    following = torch.cat([chosen[:, 1:], chosen[:, -1:]], dim=1)  # last token held
+    shifted = chosen + (following - chosen) / run.stride  # stride 15: 1/15 of a token
     noise = twin_noise(0, 2, (2, HORIZON, OBS), 2)
     expected = 0.7 * noise[1] + 0.3 * shifted.repeat_interleave(2, dim=0)
     torch.testing.assert_close(sampler.calls[1]["x_start"], expected)
