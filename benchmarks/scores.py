@@ -20,6 +20,7 @@ from _common import OUT, save, table
 from _d3rlpy import ALGOS, evaluate_baseline
 from _stp_runs import evaluated, trained
 
+from stp.evaluation.scores import standard_error
 from stp.planning.planner import PlannerConfig
 from stp.training.config import DEFAULT_STEPS
 
@@ -29,7 +30,7 @@ def over_seeds(per_seed: list[float]) -> str:
     mean = float(np.mean(per_seed))
     if len(per_seed) < 2:
         return f"{mean:.1f} ± n/a"
-    return f"{mean:.1f} ± {np.std(per_seed, ddof=1) / np.sqrt(len(per_seed)):.1f}"
+    return f"{mean:.1f} ± {standard_error(np.asarray(per_seed)):.1f}"
 
 
 def row(task: str, method: str, per_seed: list[float], train_seconds: list[float]) -> dict:
