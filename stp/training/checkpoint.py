@@ -32,24 +32,35 @@ def load_checkpoint(path: Path) -> dict[str, Any]:
 
 
 def check_compatible(
-    payload: dict[str, Any], task: str, obs_dim: int, horizon: int, data_fingerprint: str
+    path: Path,
+    payload: dict[str, Any],
+    task: str,
+    obs_dim: int,
+    horizon: int,
+    data_fingerprint: str,
 ) -> None:
-    """Refuse a checkpoint trained for another task, other dimensions or other data."""
+    """Refuse a checkpoint trained for another task, other dimensions or other data.
+
+    `path` is the checkpoint's file, named in the error so a library caller resuming
+    many runs knows which one was refused.
+    """
     meta = payload["meta"]
     if meta["task"] != task:
         raise CheckpointError(
-            f"checkpoint is for task {meta['task']!r}, not {task!r}; use a run directory of {task}"
+            f"{path}: checkpoint is for task {meta['task']!r}, not {task!r}; "
+            f"use a run directory of {task}"
         )
     if (meta["obs_dim"], meta["horizon"]) != (obs_dim, horizon):
         raise CheckpointError(
-            f"checkpoint has obs_dim={meta['obs_dim']} H={meta['horizon']}, but this data gives "
+            f"{path}: checkpoint has obs_dim={meta['obs_dim']} H={meta['horizon']}, "
+            "but this data gives "
             f"obs_dim={obs_dim} H={horizon}; start a new run directory"
         )
     # Checkpoints written before fingerprints existed carry none and are let through.
     trained_on = meta.get("data_fingerprint")
     if trained_on is not None and trained_on != data_fingerprint:
         raise CheckpointError(
-            f"checkpoint was trained on other data (fingerprint {trained_on}, this data "
+            f"{path}: checkpoint was trained on other data (fingerprint {trained_on}, this data "
             f"{data_fingerprint}): the dataset changed since the run started; resume with "
             "its original data or start a new run directory"
         )

@@ -100,7 +100,9 @@ def train(
     )
     data_fingerprint = episodes.fingerprint()
     if payload is not None:
-        check_compatible(payload, task.name, episodes.obs_dim, config.horizon, data_fingerprint)
+        check_compatible(
+            paths.last, payload, task.name, episodes.obs_dim, config.horizon, data_fingerprint
+        )
     dataset = WindowDataset(
         episodes,
         config.horizon,

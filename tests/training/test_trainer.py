@@ -102,11 +102,11 @@ def test_checkpoint_of_another_task_or_shape_is_refused(tiny_config: TrainConfig
     payload = load_checkpoint(paths.last)
     payload["meta"]["horizon"] = 99
     torch.save(payload, paths.last)
-    with pytest.raises(CheckpointError, match="H=99"):
+    with pytest.raises(CheckpointError, match=r"last\.pt.*H=99"):
         train(resume=run_dir, progress=False)
     payload["meta"]["task"] = "maze2d-large"
     torch.save(payload, paths.last)
-    with pytest.raises(CheckpointError, match="maze2d-large"):
+    with pytest.raises(CheckpointError, match=r"last\.pt.*maze2d-large"):
         train(resume=run_dir, progress=False)
 
 
@@ -122,7 +122,7 @@ def test_resume_on_changed_data_is_refused(tiny_config: TrainConfig, tmp_path: P
     with h5py.File(data_file, "r+") as f:
         f["rewards"][0] = 1.0 - f["rewards"][0]
     before = RunPaths(run_dir).last.read_bytes()
-    with pytest.raises(CheckpointError, match="trained on other data"):
+    with pytest.raises(CheckpointError, match=r"last\.pt.*trained on other data"):
         train(resume=run_dir, steps=50, progress=False)
     assert RunPaths(run_dir).last.read_bytes() == before
 
