@@ -25,9 +25,15 @@ def trained(
     run_dir = root / f"{task}-{name}"
     timing = run_dir / "train_seconds.json"
     spent = json.loads(timing.read_text())["seconds"] if timing.exists() else 0.0
-    done = RunPaths(run_dir).last.exists() and read_config(run_dir).steps == steps
+    exists = RunPaths(run_dir).last.exists()
+    if exists and read_config(run_dir).steps != steps:
+        # Its cached evaluations belong to the old length, so it is not trained further.
+        raise SystemExit(
+            f"{run_dir} was trained for {read_config(run_dir).steps} steps, not {steps}; "
+            "pass another --root for this training length"
+        )
     tick = time.perf_counter()
-    if RunPaths(run_dir).last.exists():
+    if exists:
         train(resume=run_dir)
     else:
         config = TrainConfig(
@@ -38,7 +44,7 @@ def trained(
             objective=ShortcutObjectiveConfig(lambda_sc=lambda_sc),
         )
         train(config)
-    if not done or not timing.exists():
+    if not exists or not timing.exists():
         spent += time.perf_counter() - tick
         timing.write_text(json.dumps({"seconds": spent}) + "\n")
     return run_dir, spent
