@@ -22,7 +22,7 @@ from _stp_runs import evaluated, trained
 
 from stp.evaluation.scores import standard_error
 from stp.planning.planner import PlannerConfig
-from stp.training.config import DEFAULT_STEPS
+from stp.tasks import get_task
 
 
 def over_seeds(per_seed: list[float]) -> str:
@@ -48,7 +48,9 @@ def main() -> None:
     parser = argparse.ArgumentParser(description=__doc__)
     parser.add_argument("--tasks", nargs="+", required=True)
     parser.add_argument("--seeds", nargs="+", type=int, default=[0, 1, 2])
-    parser.add_argument("--steps", type=int, default=DEFAULT_STEPS, help="STP training steps")
+    parser.add_argument(
+        "--steps", type=int, default=None, help="STP training steps (default: the task's)"
+    )
     parser.add_argument("--episodes", type=int, default=20, help="evaluation episodes per seed")
     parser.add_argument("--baselines", action="store_true", help="add d3rlpy BC and IQL")
     parser.add_argument("--baseline-steps", type=int, default=20_000)
@@ -68,7 +70,8 @@ def main() -> None:
         for seed in args.seeds:
             # Seed 0 is the STP run of benchmarks/variants.py, so the two scripts share it.
             name = "stp" if seed == 0 else f"stp-seed{seed}"
-            run_dir, spent = trained(task, name, 1.0, args.steps, args.root, seed)
+            steps = args.steps or get_task(task).train_steps
+            run_dir, spent = trained(task, name, 1.0, steps, args.root, seed)
             scores.append(evaluated(run_dir, PlannerConfig(), args.episodes)["score_mean"])
             seconds.append(spent)
         rows.append(row(task, "STP", scores, seconds))

@@ -36,6 +36,7 @@ class TaskSpec:
     terminal_penalty: float = 0.0  # added to a terminal step's reward in the critic target
     relative_xy: bool = False  # inverse dynamics ignores the absolute position (mazes)
     reports_success: bool = True  # the env sets info["success"]; False prints success n/a
+    train_steps: int = 6000  # gradient steps when --steps is not given (cpu preset)
     env_kwargs: dict = field(default_factory=dict)  # extra gym.make arguments
 
     def normalize_score(self, episode_return: float) -> float:
@@ -162,6 +163,9 @@ def _build_registry() -> dict[str, TaskSpec]:
                     discount=0.997,
                     terminal_penalty=-100.0,
                     reports_success=False,  # a score, not a goal
+                    # 6000 steps left walker2d-medium at 30 against 63 after 24k
+                    # (benchmarks/RESULTS.md); about 10 minutes on one core.
+                    train_steps=24_000,
                 )
             )
     # D4RL: kitchen-mixed is KitchenMicrowaveKettleBottomBurnerLightV0, kitchen-partial

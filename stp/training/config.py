@@ -40,11 +40,6 @@ def model_preset(preset: str, domain: str) -> ModelConfig:
     return config
 
 
-# Gradient steps of a run when --steps is not given: maze2d-umaze trains in about 7
-# minutes with the cpu preset (README's main job), hopper-medium in 2-5.
-DEFAULT_STEPS = 6000
-
-
 @dataclass
 class DataConfig:
     source: Literal["generated", "d4rl", "minari"] = "generated"  # where the episodes come from
@@ -60,7 +55,7 @@ class DataConfig:
 class TrainConfig:
     task: tyro.conf.Positional[str] = "maze2d-umaze"  # task name from `stp tasks`
     preset: Literal["cpu", "paper"] = "cpu"  # network sizes, see PRESETS
-    steps: int | None = None  # gradient steps; default DEFAULT_STEPS (None: not given)
+    steps: int | None = None  # gradient steps; default: the task's train_steps
     batch_size: int = 64  # windows per step
     lr: float = 3e-4  # AdamW learning rate for all three networks
     weight_decay: float = 0.0  # AdamW weight decay

@@ -26,7 +26,7 @@ from stp.models.networks import STPNetworks
 from stp.objectives.shortcut import shortcut_loss, shortcut_targets
 from stp.tasks import get_task
 from stp.training.checkpoint import check_compatible, load_checkpoint, save_checkpoint
-from stp.training.config import DEFAULT_STEPS, TrainConfig, config_to_dict, model_preset
+from stp.training.config import TrainConfig, config_to_dict, model_preset
 from stp.training.run_dir import RunPaths, read_config, write_config
 
 
@@ -43,7 +43,7 @@ def resolve_config(config: TrainConfig) -> TrainConfig:
     task = get_task(config.task)
     return dataclasses.replace(
         config,
-        steps=config.steps if config.steps is not None else DEFAULT_STEPS,
+        steps=config.steps if config.steps is not None else task.train_steps,
         horizon=task.horizon if config.horizon is None else config.horizon,
         stride=task.stride if config.stride is None else config.stride,
         discount=config.discount if config.discount is not None else task.discount,

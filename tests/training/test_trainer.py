@@ -165,9 +165,11 @@ def test_resume_with_more_steps_extends_a_finished_run(tiny_config: TrainConfig)
     assert read_config(run_dir).steps == 30  # the refused call changed nothing
 
 
-def test_steps_default_when_not_given(tiny_config: TrainConfig):
-    from stp.training.config import DEFAULT_STEPS
+def test_steps_default_to_the_tasks_when_not_given(tiny_config: TrainConfig):
     from stp.training.trainer import resolve_config
 
     config = resolve_config(dataclasses.replace(tiny_config, steps=None))
-    assert config.steps == DEFAULT_STEPS == 6000
+    assert config.steps == 6000
+    hopper = resolve_config(dataclasses.replace(tiny_config, task="hopper-medium", steps=None))
+    assert hopper.steps == 24_000
+    assert resolve_config(dataclasses.replace(tiny_config, steps=30)).steps == 30
