@@ -19,17 +19,22 @@ from stp.training.trainer import train
 
 
 def trained(
-    task: str, name: str, lambda_sc: float, steps: int, root: Path, seed: int = 0
+    task: str, name: str, lambda_sc: float, steps: int | None, root: Path, seed: int = 0
 ) -> tuple[Path, float]:
-    """Train (or resume) run `<root>/<task>-<name>`; returns it and its training seconds."""
+    """Train (or resume) run `<root>/<task>-<name>`; returns it and its training seconds.
+
+    `steps` None means the task's default length (`TaskSpec.train_steps`).
+    """
+    steps = get_task(task).train_steps if steps is None else steps
     run_dir = root / f"{task}-{name}"
     timing = run_dir / "train_seconds.json"
     spent = json.loads(timing.read_text())["seconds"] if timing.exists() else 0.0
     exists = RunPaths(run_dir).last.exists()
-    if exists and read_config(run_dir).steps != steps:
+    trained_steps = read_config(run_dir).steps if exists else steps
+    if trained_steps != steps:
         # Its cached evaluations belong to the old length, so it is not trained further.
         raise SystemExit(
-            f"{run_dir} was trained for {read_config(run_dir).steps} steps, not {steps}; "
+            f"{run_dir} was trained for {trained_steps} steps, not {steps}; "
             "pass another --root for this training length"
         )
     tick = time.perf_counter()

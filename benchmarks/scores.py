@@ -22,7 +22,6 @@ from _stp_runs import evaluated, trained
 
 from stp.evaluation.scores import standard_error
 from stp.planning.planner import PlannerConfig
-from stp.tasks import get_task
 
 
 def over_seeds(per_seed: list[float]) -> str:
@@ -70,8 +69,7 @@ def main() -> None:
         for seed in args.seeds:
             # Seed 0 is the STP run of benchmarks/variants.py, so the two scripts share it.
             name = "stp" if seed == 0 else f"stp-seed{seed}"
-            steps = args.steps or get_task(task).train_steps
-            run_dir, spent = trained(task, name, 1.0, steps, args.root, seed)
+            run_dir, spent = trained(task, name, 1.0, args.steps, args.root, seed)
             scores.append(evaluated(run_dir, PlannerConfig(), args.episodes)["score_mean"])
             seconds.append(spent)
         rows.append(row(task, "STP", scores, seconds))

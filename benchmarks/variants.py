@@ -75,7 +75,9 @@ def main() -> None:
         default=["maze2d-umaze", "maze2d-medium", "maze2d-large"],
         help="tasks to run one after another (default: the three mazes)",
     )
-    parser.add_argument("--steps", type=int, default=6000, help="training steps per run")
+    parser.add_argument(
+        "--steps", type=int, default=None, help="training steps per run (default: the task's)"
+    )
     parser.add_argument("--episodes", type=int, default=50)
     parser.add_argument("--root", type=Path, default=Path("runs/bench"))
     parser.add_argument(
