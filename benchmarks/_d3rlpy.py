@@ -16,8 +16,8 @@ import numpy as np
 import torch
 
 from stp.data.paths import generated_dataset_path
-from stp.data.sources import default_num_steps
-from stp.evaluation.rollout import rollout
+from stp.data.sources import default_num_transitions
+from stp.envs.rollout import rollout
 from stp.evaluation.scores import ScoreSummary, summarize
 from stp.tasks import get_task
 
@@ -59,7 +59,7 @@ def trained_policy(task_name: str, algo: str, steps: int, seed: int, root: Path)
     task = get_task(task_name)
     out = root / f"{task.name}-d3rlpy-{algo}-{steps}steps-seed{seed}"
     if not (out / "policy.pt").exists():
-        data = generated_dataset_path(task.name, default_num_steps(task), 0)
+        data = generated_dataset_path(task.name, default_num_transitions(task), 0)
         command = [str(D3RLPY_PYTHON), "benchmarks/d3rlpy_train.py", "--data", str(data)]
         command += ["--algo", algo, "--steps", str(steps), "--seed", str(seed)]
         subprocess.run([*command, "--out", str(out)], check=True)
@@ -74,7 +74,8 @@ def evaluate_baseline(
     out = trained_policy(task_name, algo, steps, seed, root)
     parallel = min(50, episodes)
     result = rollout(
-        task,
+        task.make_env,
+        task.episode_length,
         lambda _, space: TorchScriptPolicy(out / "policy.pt", space.low, space.high),
         episodes,
         parallel=parallel,

@@ -9,12 +9,13 @@ import json
 import time
 from pathlib import Path
 
-from stp.evaluation.evaluate import evaluate_run, variant_label
+from stp.data.sources import generate_if_missing
+from stp.evaluation.evaluate import evaluate_run
 from stp.objectives.shortcut import ShortcutObjectiveConfig
 from stp.planning.planner import PlannerConfig
 from stp.tasks import get_task
-from stp.training.config import TrainConfig
-from stp.training.run_dir import RunPaths, read_config
+from stp.training.config import TrainConfig, resolve_config
+from stp.training.run_dir import read_config, resumes
 from stp.training.trainer import train
 
 
@@ -23,33 +24,26 @@ def trained(
 ) -> tuple[Path, float]:
     """Train (or resume) run `<root>/<task>-<name>`; returns it and its training seconds.
 
-    `steps` None means the task's default length (`TaskSpec.train_steps`).
+    `steps` None means the task's default length (`TaskSpec.train_steps`); a cached run
+    trained for another length is refused by `resumes` (pass another --root).
     """
-    steps = get_task(task).train_steps if steps is None else steps
     run_dir = root / f"{task}-{name}"
-    timing = run_dir / "train_seconds.json"
-    spent = json.loads(timing.read_text())["seconds"] if timing.exists() else 0.0
-    exists = RunPaths(run_dir).last.exists()
-    trained_steps = read_config(run_dir).steps if exists else steps
-    if trained_steps != steps:
-        # Its cached evaluations belong to the old length, so it is not trained further.
-        raise SystemExit(
-            f"{run_dir} was trained for {trained_steps} steps, not {steps}; "
-            "pass another --root for this training length"
-        )
-    tick = time.perf_counter()
-    if exists:
-        train(resume=run_dir)
-    else:
-        config = TrainConfig(
+    config = resolve_config(
+        TrainConfig(
             task=task,
             steps=steps,
             run_dir=run_dir,
             seed=seed,
             objective=ShortcutObjectiveConfig(lambda_sc=lambda_sc),
         )
-        train(config)
-    if not exists or not timing.exists():
+    )
+    timing = run_dir / "train_seconds.json"
+    spent = json.loads(timing.read_text())["seconds"] if timing.exists() else 0.0
+    resume = resumes(config)
+    generate_if_missing(get_task(task), progress=False)
+    tick = time.perf_counter()
+    train(config, resume=resume)
+    if not resume or not timing.exists():
         spent += time.perf_counter() - tick
         timing.write_text(json.dumps({"seconds": spent}) + "\n")
     return run_dir, spent
@@ -57,11 +51,8 @@ def trained(
 
 def evaluated(run_dir: Path, planner: PlannerConfig, episodes: int) -> dict:
     """The run's evaluation JSON for these settings, computed only if not there yet."""
-    run = read_config(run_dir)
-    task = get_task(run.task)
-    steps = planner.sampling_steps or task.sampling_steps
-    label = variant_label(planner, steps, planner.candidates or task.candidates)
-    cached = run_dir / "eval" / f"{label}-n{episodes}-seed0.json"
+    planner = planner.resolve(get_task(read_config(run_dir).task))
+    cached = run_dir / "eval" / f"{planner.label()}-n{episodes}-seed0.json"
     if cached.exists():
         return json.loads(cached.read_text())
     _, out = evaluate_run(run_dir, planner, episodes=episodes)

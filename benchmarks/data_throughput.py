@@ -9,7 +9,7 @@ import torch
 from _common import save, table
 
 from stp.data.generate.maze import generate_maze2d
-from stp.data.sources import load_task_episodes
+from stp.data.sources import generate_if_missing, load_task_episodes
 from stp.data.windows import WindowDataset
 from stp.envs.maze import MAZE_LAYOUTS
 from stp.tasks import get_task
@@ -34,9 +34,8 @@ def main() -> None:
             }
         )
     task = get_task("maze2d-large")
-    episodes = load_task_episodes(
-        task, num_steps=args.steps, generate_if_missing=True, progress=False
-    )
+    generate_if_missing(task, args.steps, progress=False)
+    episodes = load_task_episodes(task, num_transitions=args.steps)
     dataset = WindowDataset(episodes, task.horizon, task.stride, task.discount, True)
     generator = torch.Generator().manual_seed(0)
     tick = time.perf_counter()

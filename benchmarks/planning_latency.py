@@ -15,11 +15,11 @@ import numpy as np
 from _common import matmul_flops, save, table
 from torch.utils.flop_counter import FlopCounterMode
 
-from stp.data.windows import Normalizer, ReturnScaler
+from stp.data.windows import Normalizer
 from stp.models.networks import STPNetworks
 from stp.planning.planner import PlannerConfig, STPPlanner
 from stp.tasks import get_task
-from stp.training.config import TrainConfig, model_preset
+from stp.training.config import model_preset
 from stp.training.run_dir import TrainedRun
 
 
@@ -30,13 +30,13 @@ def make_run(preset: str) -> TrainedRun:
     mean, std = np.zeros(4, np.float32), np.ones(4, np.float32)
     return TrainedRun(
         task,
-        TrainConfig(task=task.name, model=model),
         networks,
         Normalizer(mean, std),
-        ReturnScaler(-1.0, 1.0),
         task.horizon,
         task.stride,
-        0,
+        step=0,
+        step_conditioned=True,
+        min_trained_step=2 / 128,
     )
 
 

@@ -20,10 +20,10 @@ from pathlib import Path
 from stp.training.config import DataConfig, TrainConfig
 from stp.training.trainer import train
 preset, run_dir = sys.argv[1], sys.argv[5]
-steps, batch, num_steps = (int(a) for a in sys.argv[2:5])
+steps, batch, num_transitions = (int(a) for a in sys.argv[2:5])
 config = TrainConfig(task="maze2d-large", preset=preset, steps=steps, batch_size=batch,
                      log_every=steps, checkpoint_every=10**9, run_dir=Path(run_dir),
-                     data=DataConfig(num_steps=num_steps))
+                     data=DataConfig(num_transitions=num_transitions))
 tick = time.perf_counter()
 train(config, progress=False)
 seconds = time.perf_counter() - tick
@@ -37,7 +37,7 @@ print(json.dumps({"steps_per_s": rate, "peak_rss_mib": peak, "wall_s": seconds})
 def main() -> None:
     parser = argparse.ArgumentParser(description=__doc__)
     parser.add_argument("--steps", type=int, default=60)
-    parser.add_argument("--num-steps", type=int, default=100_000, help="dataset transitions")
+    parser.add_argument("--num-transitions", type=int, default=100_000, help="dataset transitions")
     args = parser.parse_args()
     rows = []
     for preset, batch in (("cpu", 64), ("cpu", 256), ("paper", 64), ("paper", 256)):
@@ -50,7 +50,7 @@ def main() -> None:
                     preset,
                     str(args.steps),
                     str(batch),
-                    str(args.num_steps),
+                    str(args.num_transitions),
                     str(Path(tmp) / "run"),
                 ],
                 capture_output=True,

@@ -25,7 +25,9 @@ class Generate:
     """
 
     task: tyro.conf.Positional[str]  # task name, e.g. maze2d-umaze or hopper-medium
-    num_steps: int | None = None  # transitions (default: D4RL's: maze 1M / 2M / 4M, medium 1M)
+    num_transitions: int | None = (
+        None  # transitions (default: D4RL's: maze 1M / 2M / 4M, medium 1M)
+    )
     seed: int = 0  # collection seed; the same seed gives the same file
     data_dir: Path | None = None  # default: $STP_DATA_DIR or ~/.cache/stp
     behaviour: BehaviourConfig = field(default_factory=BehaviourConfig)  # locomotion only
@@ -61,7 +63,7 @@ def tasks_command() -> None:
     print("| task | env | H | M | K | C | episode | ref min | ref max | data |")
     print("| --- | --- | --- | --- | --- | --- | --- | --- | --- | --- |")
     for t in TASKS.values():
-        data = "generated" if t.generator else (t.minari_id or t.d4rl_name)
+        data = "generated" if t.collector else (t.minari_id or t.d4rl_name)
         print(
             f"| {t.name} | {t.env_id} | {t.horizon} | {t.stride} | {t.sampling_steps} | "
             f"{t.candidates} | {t.episode_length} | {t.ref_min_score:g} | "
@@ -79,7 +81,11 @@ def data_command(command: tyro.conf.OmitArgPrefixes[DataCommand]) -> None:
 
         tick = time.perf_counter()
         path = generate_dataset(
-            task, command.num_steps, command.seed, command.data_dir, behaviour=command.behaviour
+            task,
+            command.num_transitions,
+            command.seed,
+            command.data_dir,
+            behaviour=command.behaviour,
         )
         print(f"wrote {path} in {time.perf_counter() - tick:.1f} s")
         return
@@ -99,9 +105,13 @@ def train_command(
     With --resume RUN_DIR the run's saved config is used and TASK and the other options
     are ignored, except --steps, which moves the run's end (to train it further).
     """
-    from stp.training.trainer import train
+    from stp.training.config import resolve_config
+    from stp.training.trainer import resume_training, train
 
-    run_dir = train(config, resume=resume, steps=config.steps if resume else None)
+    if resume is not None:
+        run_dir = resume_training(resume, config.steps)
+    else:
+        run_dir = train(resolve_config(config))
     print(f"run directory: {run_dir}")
     return run_dir
 
@@ -132,26 +142,21 @@ def run_command(
     It evaluates 50 episodes by default so that it finishes in minutes on a CPU; pass
     --evaluation.episodes 150 for the paper's protocol. An interrupted run resumes.
     """
+    from stp.data.sources import generate_if_missing
     from stp.evaluation.evaluate import evaluate_run
     from stp.evaluation.scores import format_table
-    from stp.training.config import config_to_dict
-    from stp.training.run_dir import RunPaths, read_config
-    from stp.training.trainer import resolve_config, train
+    from stp.tasks import get_task
+    from stp.training.config import resolve_config
+    from stp.training.run_dir import resumes
+    from stp.training.trainer import train
 
     tick = time.perf_counter()
     config = resolve_config(config)
-    paths = RunPaths(Path(config.run_dir))  # type: ignore[arg-type]
-    resume = None
-    if paths.last.exists():
-        saved = config_to_dict(read_config(paths.root))
-        wanted = config_to_dict(config)
-        changed = sorted(k for k in wanted if k != "run_dir" and saved.get(k) != wanted[k])
-        if changed:
-            raise FileExistsError(
-                f"{paths.root} holds a run with other settings ({', '.join(changed)}); "
-                "pass another --run-dir, or delete it to start over"
-            )
-        resume = paths.root
+    resume = resumes(config)  # checked before minutes of data generation
+    data = config.data
+    if data.source == "generated" and data.path is None:
+        generate_if_missing(get_task(config.task), data.num_transitions, data.seed, data.data_dir)
+    generated = time.perf_counter()
     run_dir = train(config, resume=resume)
     trained = time.perf_counter()
     summary, out = evaluate_run(
@@ -165,7 +170,10 @@ def run_command(
     done = time.perf_counter()
     print(format_table([(out.stem, summary)]))
     print(f"run directory: {run_dir} (results: {out})")
-    print(f"wall time: train {trained - tick:.0f} s, evaluate {done - trained:.0f} s")
+    print(
+        f"wall time: data {generated - tick:.0f} s, train {trained - generated:.0f} s, "
+        f"evaluate {done - trained:.0f} s"
+    )
 
 
 def main(argv: list[str] | None = None) -> None:

@@ -29,7 +29,7 @@ class TaskSpec:
     ref_max_score: float  # D4RL reference return of an expert
     d4rl_name: str  # D4RL dataset name (file <name>.hdf5 under ~/.d4rl/datasets)
     minari_id: str | None  # Minari dataset id, when Minari hosts this dataset
-    generator: str | None  # name of our generator for this task's data, if we have one
+    collector: str | None  # how `stp data generate` collects its data: "waypoints", "sac", None
     maze: str | None = None  # maze layout name ("umaze", "medium", "large") for mazes
     discount: float = 0.99  # gamma of the critic's return-to-go target
     absorbing_end: bool = False  # critic treats an episode's last state as absorbing (mazes)
@@ -44,37 +44,32 @@ class TaskSpec:
         span = self.ref_max_score - self.ref_min_score
         return 100.0 * (episode_return - self.ref_min_score) / span
 
-    def make_env(self, render_mode: str | None = None) -> gym.Env:
+    def make_env(self) -> gym.Env:
         """A fresh evaluation environment, truncated at `episode_length`."""
-        return _ENV_FACTORIES[self.domain](self, render_mode)
+        return _ENV_FACTORIES[self.domain](self)
 
 
-def _make_maze2d(spec: TaskSpec, render_mode: str | None) -> gym.Env:
+def _make_maze2d(spec: TaskSpec) -> gym.Env:
     from stp.envs.maze import make_maze2d_env
 
     assert spec.maze is not None
-    return make_maze2d_env(spec.maze, spec.episode_length, render_mode=render_mode)
+    return make_maze2d_env(spec.maze, spec.episode_length)
 
 
-def _make_kitchen(spec: TaskSpec, render_mode: str | None) -> gym.Env:
+def _make_kitchen(spec: TaskSpec) -> gym.Env:
     from stp.envs.kitchen import make_kitchen_env
 
-    return make_kitchen_env(spec, render_mode=render_mode)
+    return make_kitchen_env(spec.env_id, spec.episode_length, **spec.env_kwargs)
 
 
-def _make_gym(spec: TaskSpec, render_mode: str | None) -> gym.Env:
+def _make_gym(spec: TaskSpec) -> gym.Env:
     import gymnasium_robotics
 
     gym.register_envs(gymnasium_robotics)
-    return gym.make(
-        spec.env_id,
-        max_episode_steps=spec.episode_length,
-        render_mode=render_mode,
-        **spec.env_kwargs,
-    )
+    return gym.make(spec.env_id, max_episode_steps=spec.episode_length, **spec.env_kwargs)
 
 
-_ENV_FACTORIES: dict[str, Callable[[TaskSpec, str | None], gym.Env]] = {
+_ENV_FACTORIES: dict[str, Callable[[TaskSpec], gym.Env]] = {
     "maze2d": _make_maze2d,
     "antmaze": _make_gym,
     "locomotion": _make_gym,
@@ -105,7 +100,7 @@ def _build_registry() -> dict[str, TaskSpec]:
                 ref_max_score=hi,
                 d4rl_name=f"maze2d-{maze}-sparse-v1",
                 minari_id=f"D4RL/pointmaze/{maze}-v2",
-                generator="maze2d",
+                collector="waypoints",
                 maze=maze,
                 absorbing_end=True,
                 relative_xy=True,
@@ -130,7 +125,7 @@ def _build_registry() -> dict[str, TaskSpec]:
                     ref_max_score=1.0,
                     d4rl_name=f"antmaze-{size}-{kind}-v2",
                     minari_id=f"D4RL/antmaze/{size}-{kind}-v1",
-                    generator=None,
+                    collector=None,
                     maze=size,
                     relative_xy=True,
                     env_kwargs={"continuing_task": False},
@@ -157,14 +152,13 @@ def _build_registry() -> dict[str, TaskSpec]:
                     ref_max_score=hi,
                     d4rl_name=f"{robot}-{kind}-v2",
                     minari_id=f"mujoco/{robot}/medium-v0" if kind == "medium" else None,
-                    generator="sac",
+                    collector="sac",
                     # Critic target of Diffusion Veteran's locomotion pipeline, the planner
                     # whose H / M table STP uses: gamma 0.997 and -100 on falling.
                     discount=0.997,
                     terminal_penalty=-100.0,
                     reports_success=False,  # a score, not a goal
-                    # 6000 steps left walker2d-medium at 30 against 63 after 24k
-                    # (benchmarks/RESULTS.md); about 10 minutes on one core.
+                    # 6000 steps were too few here (benchmarks/RESULTS.md, locomotion).
                     train_steps=24_000,
                 )
             )
@@ -189,7 +183,7 @@ def _build_registry() -> dict[str, TaskSpec]:
                 ref_max_score=4.0,
                 d4rl_name=f"kitchen-{kind}-v0",
                 minari_id=f"D4RL/kitchen/{kind}-v2",
-                generator=None,
+                collector=None,
                 env_kwargs={"tasks_to_complete": kitchen_goal},
                 # FrankaKitchen-v1 reports completed subtasks, not info["success"].
                 reports_success=False,
@@ -216,7 +210,7 @@ def _build_registry() -> dict[str, TaskSpec]:
                 ref_max_score=hi,
                 d4rl_name=f"{tool}-expert-v1",
                 minari_id=f"D4RL/{tool}/expert-v2",
-                generator=None,
+                collector=None,
             )
         )
     return {task.name: task for task in tasks}

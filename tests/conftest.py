@@ -28,7 +28,7 @@ def _one_thread():
 @pytest.fixture(scope="session")
 def tiny_data_dir(tmp_path_factory: pytest.TempPathFactory) -> Path:
     root = tmp_path_factory.mktemp("stp-data")
-    generate_dataset(get_task("maze2d-umaze"), TINY_STEPS, seed=0, root=root, progress=False)
+    generate_dataset(get_task("maze2d-umaze"), TINY_STEPS, seed=0, data_dir=root, progress=False)
     return root
 
 
@@ -44,7 +44,9 @@ def tiny_hopper(tmp_path_factory: pytest.TempPathFactory) -> TinyHopper:
     """hopper-medium generated with a 300-step SAC policy (which also wrote medium-replay)."""
     hopper = TinyHopper(
         root=tmp_path_factory.mktemp("stp-hopper"),
-        sac=BehaviourConfig(max_steps=300, eval_every=150, eval_episodes=1, learning_starts=100),
+        sac=BehaviourConfig(
+            max_sac_steps=300, eval_every=150, eval_episodes=1, learning_starts=100
+        ),
         medium_steps=500,
     )
     generate_dataset(
@@ -70,6 +72,6 @@ def tiny_config(tiny_data_dir: Path, tmp_path: Path) -> TrainConfig:
         horizon=8,
         stride=5,
         run_dir=tmp_path / "run",
-        data=DataConfig(num_steps=TINY_STEPS, data_dir=tiny_data_dir),
+        data=DataConfig(num_transitions=TINY_STEPS, data_dir=tiny_data_dir),
         model=ModelConfig(hidden=16, depth=1, heads=2, critic_hidden=32, id_hidden=32),
     )

@@ -51,3 +51,14 @@ def test_run_refuses_a_run_directory_with_other_settings(tiny_config, capsys):
     err = capsys.readouterr().err
     assert "other settings" in err and "steps" in err
     assert (run_dir / "checkpoints" / "last.pt").read_bytes() == before
+
+
+def test_train_on_missing_data_names_the_command_and_generates_nothing(tmp_path, capsys):
+    with pytest.raises(SystemExit) as exit_info:
+        main(["train", "maze2d-medium", "--data.data-dir", str(tmp_path / "data"),
+              "--run-dir", str(tmp_path / "run")])  # fmt: skip
+    assert exit_info.value.code == 2
+    err = capsys.readouterr().err.strip()
+    assert len(err.splitlines()) == 1
+    assert "not generated yet; run `stp data generate maze2d-medium --num-transitions" in err
+    assert not (tmp_path / "data").exists() or not any((tmp_path / "data").iterdir())

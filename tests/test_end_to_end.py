@@ -38,7 +38,7 @@ def test_cli_train_and_evaluate(tiny_config: TrainConfig, capsys):
     main([
         "train", "maze2d-umaze", "--steps", "3", "--batch-size", "8", "--horizon", "4",
         "--stride", "5", "--run-dir", str(run_dir),
-        "--data.num-steps", str(tiny_config.data.num_steps),
+        "--data.num-transitions", str(tiny_config.data.num_transitions),
         "--data.data-dir", str(tiny_config.data.data_dir),
     ])  # fmt: skip
     main([
@@ -56,7 +56,7 @@ def test_locomotion_train_then_evaluate(tiny_hopper, tiny_config: TrainConfig):
         task="hopper-medium",
         horizon=None,
         stride=None,
-        data=DataConfig(num_steps=tiny_hopper.medium_steps, data_dir=tiny_hopper.root),
+        data=DataConfig(num_transitions=tiny_hopper.medium_steps, data_dir=tiny_hopper.root),
     )
     run_dir = train(config, progress=False)
     saved = read_config(run_dir)

@@ -59,7 +59,7 @@ class Episodes:
             raise DatasetError(f"{self.source}: the dataset holds no steps")
 
     @property
-    def num_steps(self) -> int:
+    def num_transitions(self) -> int:
         return len(self.observations)
 
     @property
@@ -80,11 +80,6 @@ class Episodes:
         for array in (self.observations, self.actions, self.rewards, self.terminals):
             digest.update(np.ascontiguousarray(array).tobytes())
         return digest.hexdigest()
-
-    @property
-    def episode_ids(self) -> np.ndarray:
-        """(N,) int64: the episode each step belongs to."""
-        return np.repeat(np.arange(self.num_episodes), self.lengths)
 
     @classmethod
     def from_flat(
@@ -131,7 +126,7 @@ class Episodes:
         """Join several episode sets into one (for example Minari's per-episode groups)."""
         if not parts:
             raise DatasetError(f"{source}: no episodes found")
-        offsets = np.cumsum([0] + [p.num_steps for p in parts[:-1]])
+        offsets = np.cumsum([0] + [p.num_transitions for p in parts[:-1]])
         return cls(
             observations=np.concatenate([p.observations for p in parts]),
             actions=np.concatenate([p.actions for p in parts]),

@@ -68,8 +68,8 @@ def _data_dir(dataset_id: str, root: Path | str | None) -> Path:
             origin = "the default; set MINARI_DATASETS_PATH to use another"
         raise DatasetError(
             f"Minari dataset '{dataset_id}' not found: looked in {folder} (root {base}, "
-            f"{origin}); downloads are not possible here, so copy the dataset folder "
-            f"(with data/{MAIN_FILE}) from a machine that has it to {folder}, or point "
+            f"{origin}); fetch it with `pip install 'minari[hdf5]' && minari download "
+            f"{dataset_id}`, copy its folder (with data/{MAIN_FILE}) there, or point "
             "MINARI_DATASETS_PATH at the root that holds it"
         )
     return folder / "data"

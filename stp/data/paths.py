@@ -6,7 +6,7 @@ import os
 from pathlib import Path
 
 
-def data_dir(override: Path | str | None = None) -> Path:
+def resolve_data_dir(override: Path | str | None = None) -> Path:
     """`override`, else `$STP_DATA_DIR`, else `$XDG_CACHE_HOME/stp` (default ~/.cache/stp)."""
     if override is not None:
         return Path(override).expanduser()
@@ -17,14 +17,14 @@ def data_dir(override: Path | str | None = None) -> Path:
 
 
 def generated_dataset_path(
-    task_name: str, num_steps: int | None, seed: int, root: Path | str | None = None
+    task_name: str, num_transitions: int | None, seed: int, data_dir: Path | str | None = None
 ) -> Path:
     """File name of a generated dataset; size and seed are in it so they never collide.
 
-    `num_steps` is None for data whose size is not chosen (a medium-replay buffer).
+    `num_transitions` is None for data whose size is not chosen (a medium-replay buffer).
     """
-    size = f"-n{num_steps}" if num_steps is not None else ""
-    return data_dir(root) / f"{task_name}{size}-seed{seed}.hdf5"
+    size = f"-n{num_transitions}" if num_transitions is not None else ""
+    return resolve_data_dir(data_dir) / f"{task_name}{size}-seed{seed}.hdf5"
 
 
 def d4rl_dataset_path(d4rl_name: str) -> Path:

@@ -12,8 +12,7 @@ import numpy as np
 
 from stp.data.d4rl import load_d4rl, read_d4rl_attrs, write_d4rl
 from stp.data.episodes import DatasetError, Episodes
-from stp.data.paths import d4rl_dataset_path, generated_dataset_path
-from stp.data.paths import data_dir as resolve_data_dir
+from stp.data.paths import d4rl_dataset_path, generated_dataset_path, resolve_data_dir
 from stp.tasks import TaskSpec
 
 if TYPE_CHECKING:
@@ -25,32 +24,34 @@ D4RL_MEDIUM_STEPS = 1_000_000  # D4RL's locomotion "medium" datasets
 
 
 def is_replay_task(task: TaskSpec) -> bool:
-    return task.generator == "sac" and task.name.endswith("-medium-replay")
+    return task.collector == "sac" and task.name.endswith("-medium-replay")
 
 
-def default_num_steps(task: TaskSpec) -> int | None:
+def default_num_transitions(task: TaskSpec) -> int | None:
     """D4RL's size for `task`'s data; None where the size is not chosen (a replay buffer)."""
-    if task.generator == "maze2d" and task.maze is not None:
+    if task.collector == "waypoints" and task.maze is not None:
         return D4RL_MAZE2D_STEPS[task.maze]
-    if task.generator == "sac":
+    if task.collector == "sac":
         return None if is_replay_task(task) else D4RL_MEDIUM_STEPS
     raise DatasetError(f"{task.name}: no generator for this task yet; pass a D4RL or Minari file")
 
 
 def generate_dataset(
     task: TaskSpec,
-    num_steps: int | None = None,
+    num_transitions: int | None = None,
     seed: int = 0,
-    root: Path | None = None,
+    data_dir: Path | None = None,
     progress: bool = True,
     behaviour: BehaviourConfig | None = None,
 ) -> Path:
     """Generate `task`'s dataset into the data directory (atomically) and return its path."""
-    if num_steps is not None and num_steps < 1:
-        raise DatasetError(f"--num-steps must be a positive number of transitions, got {num_steps}")
-    if task.generator == "sac":
-        return _generate_locomotion(task, num_steps, seed, root, progress, behaviour)
-    if task.generator != "maze2d" or task.maze is None:
+    if num_transitions is not None and num_transitions < 1:
+        raise DatasetError(
+            f"--num-transitions must be a positive number of transitions, got {num_transitions}"
+        )
+    if task.collector == "sac":
+        return _generate_locomotion(task, num_transitions, seed, data_dir, progress, behaviour)
+    if task.collector != "waypoints" or task.maze is None:
         raise DatasetError(
             f"{task.name}: `stp data generate` supports the maze2d and locomotion tasks only; "
             "for other tasks pass a D4RL .hdf5 with --data.path or use --data.source minari"
@@ -58,20 +59,22 @@ def generate_dataset(
     from stp.data.generate.maze import generate_maze2d
     from stp.envs.maze import MAZE_LAYOUTS
 
-    num_steps = num_steps if num_steps is not None else D4RL_MAZE2D_STEPS[task.maze]
-    arrays = generate_maze2d(
-        MAZE_LAYOUTS[task.maze], num_steps, seed, task.episode_length, progress=progress
+    num_transitions = (
+        num_transitions if num_transitions is not None else D4RL_MAZE2D_STEPS[task.maze]
     )
-    path = generated_dataset_path(task.name, num_steps, seed, root)
+    arrays = generate_maze2d(
+        MAZE_LAYOUTS[task.maze], num_transitions, seed, task.episode_length, progress=progress
+    )
+    path = generated_dataset_path(task.name, num_transitions, seed, data_dir)
     attrs = {"task": task.name, "seed": seed, "generator": "stp waypoint controller (D4RL)"}
     return write_d4rl(path, arrays, attrs)
 
 
 def _generate_locomotion(
     task: TaskSpec,
-    num_steps: int | None,
+    num_transitions: int | None,
     seed: int,
-    root: Path | None,
+    data_dir: Path | None,
     progress: bool,
     behaviour: BehaviourConfig | None,
 ) -> Path:
@@ -82,13 +85,13 @@ def _generate_locomotion(
     from stp.data.generate import locomotion
 
     robot = locomotion.robot_name(task)
-    policy_path = locomotion.behaviour_policy_path(task, seed, resolve_data_dir(root))
-    replay_path = generated_dataset_path(f"{robot}-medium-replay", None, seed, root)
+    policy_path = locomotion.behaviour_policy_path(task, seed, resolve_data_dir(data_dir))
+    replay_path = generated_dataset_path(f"{robot}-medium-replay", None, seed, data_dir)
     if is_replay_task(task):
-        if num_steps is not None:
+        if num_transitions is not None:
             raise DatasetError(
                 f"{task.name}: its size is set by the behaviour policy's training run "
-                "(the replay buffer up to the stop); drop --num-steps"
+                "(the replay buffer up to the stop); drop --num-transitions"
             )
         if replay_path.is_file():
             return replay_path
@@ -111,16 +114,33 @@ def _generate_locomotion(
             "than D4RL's medium (delete the policy and its .json to train again)",
             file=sys.stderr,
         )
-    num_steps = num_steps if num_steps is not None else D4RL_MEDIUM_STEPS
+    num_transitions = num_transitions if num_transitions is not None else D4RL_MEDIUM_STEPS
     model = locomotion.load_behaviour_policy(policy_path)
-    arrays = locomotion.collect_with_policy(model, task, num_steps, seed, progress=progress)
+    arrays = locomotion.collect_with_policy(model, task, num_transitions, seed, progress=progress)
     attrs = {
         "task": task.name,
         "seed": seed,
         "generator": f"stp SAC behaviour policy {policy_path.name} (D4RL medium)",
         "behaviour_score": locomotion.dataset_score(arrays, task),
     }
-    return write_d4rl(generated_dataset_path(task.name, num_steps, seed, root), arrays, attrs)
+    return write_d4rl(
+        generated_dataset_path(task.name, num_transitions, seed, data_dir), arrays, attrs
+    )
+
+
+def generate_if_missing(
+    task: TaskSpec,
+    num_transitions: int | None = None,
+    seed: int = 0,
+    data_dir: Path | None = None,
+    progress: bool = True,
+) -> Path:
+    """The generated dataset of `task`, generated first if it is not on disk yet."""
+    n = num_transitions if num_transitions is not None else default_num_transitions(task)
+    file = generated_dataset_path(task.name, n, seed, data_dir)
+    if file.is_file():
+        return file
+    return generate_dataset(task, n, seed, data_dir, progress=progress)
 
 
 def d4rl_maze_to_pointmaze(
@@ -129,9 +149,10 @@ def d4rl_maze_to_pointmaze(
     """D4RL maze2d (x, y, vx, vy) and (ax, ay) -> PointMaze's frame.
 
     D4RL's x runs along the map's rows and y along its columns, with cell (i, j)
-    centred near (i - 0.2, j - 0.2) (REFERENCES.md; unverified here since D4RL's
-    mujoco-py environment cannot be installed). PointMaze centres the map at the origin
-    with x along the columns and y pointing up the rows; forces rotate like velocities.
+    centred near (i - 0.2, j - 0.2) (from D4RL's maze XML; not checked against a live
+    D4RL environment, whose mujoco-py does not install on current Python). PointMaze
+    centres the map at the origin with x along the columns and y pointing up the rows;
+    forces rotate like velocities.
     """
     row, col = observations[:, 0] + 0.2, observations[:, 1] + 0.2
     obs = np.empty_like(observations)
@@ -149,13 +170,13 @@ def _to_pointmaze_task(task: TaskSpec, episodes: Episodes, from_d4rl_frame: bool
     Rewards are relabelled against the fixed evaluation goal (1 within 0.5 of it), since
     Minari's PointMaze data were collected against moving goals with a 0.45 radius.
     """
-    from stp.envs.maze import D4RL_GOAL_RADIUS, MAZE_LAYOUTS
+    from stp.envs.maze import MAZE_LAYOUTS, goal_reward
 
     layout = MAZE_LAYOUTS[task.maze or ""]
     obs, act = episodes.observations, episodes.actions
     if from_d4rl_frame:
         obs, act = d4rl_maze_to_pointmaze(obs, act, layout.rows, layout.cols)
-    rewards = np.linalg.norm(obs[:, :2] - layout.goal_xy, axis=1) <= D4RL_GOAL_RADIUS
+    rewards = goal_reward(layout, obs[:, :2])
     return dataclasses.replace(
         episodes,
         observations=obs.astype(np.float32),
@@ -169,10 +190,8 @@ def load_task_episodes(
     source: str = "generated",
     path: Path | None = None,
     data_dir: Path | None = None,
-    num_steps: int | None = None,
+    num_transitions: int | None = None,
     seed: int = 0,
-    generate_if_missing: bool = False,
-    progress: bool = True,
 ) -> Episodes:
     """The episodes `task` trains on, from `path` if given, else from `source`.
 
@@ -185,17 +204,15 @@ def load_task_episodes(
             episodes = _to_pointmaze_task(task, episodes, from_d4rl_frame=True)
         return episodes
     if source == "generated":
-        n = num_steps if num_steps is not None else default_num_steps(task)
+        n = num_transitions if num_transitions is not None else default_num_transitions(task)
         file = generated_dataset_path(task.name, n, seed, data_dir)
         if not file.is_file():
-            if not generate_if_missing:
-                raise DatasetError(
-                    f"{file}: not generated yet; run `stp data generate {task.name}"
-                    + (f" --num-steps {n}" if n is not None else "")
-                    + f" --seed {seed}"
-                    + (f" --data-dir {data_dir}`" if data_dir is not None else "`")
-                )
-            generate_dataset(task, n, seed, data_dir, progress=progress)
+            raise DatasetError(
+                f"{file}: not generated yet; run `stp data generate {task.name}"
+                + (f" --num-transitions {n}" if n is not None else "")
+                + f" --seed {seed}"
+                + (f" --data-dir {data_dir}`" if data_dir is not None else "`")
+            )
         return load_d4rl(file)
     if source == "d4rl":
         episodes = load_d4rl(d4rl_dataset_path(task.d4rl_name))

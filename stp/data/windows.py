@@ -81,7 +81,7 @@ def returns_to_go(
     `terminal_penalty` is added to the reward of every terminal step (a fallen robot),
     so the critic ranks plans that lead to a fall below those that do not.
     """
-    rtg = np.zeros(episodes.num_steps, dtype=np.float64)
+    rtg = np.zeros(episodes.num_transitions, dtype=np.float64)
     rewards = episodes.rewards.astype(np.float64)
     rewards[episodes.terminals] += terminal_penalty
     for start, length in zip(episodes.starts, episodes.lengths, strict=False):
@@ -101,7 +101,7 @@ def returns_to_go(
 class WindowBatch:
     """One training batch; states are normalised."""
 
-    plans: torch.Tensor  # (B, H, obs_dim) clean jump-step windows x_1
+    windows: torch.Tensor  # (B, H, obs_dim) clean jump-step windows x_1
     returns: torch.Tensor  # (B,) critic targets scaled to [-1, 1]
     id_states: torch.Tensor  # (B, obs_dim) s_k for inverse dynamics
     id_next_states: torch.Tensor  # (B, obs_dim) s_{k+M}
@@ -137,7 +137,6 @@ class WindowDataset:
         self.normalizer = normalizer or Normalizer.fit(episodes.observations)
         rtg = returns_to_go(episodes, discount, absorbing_end, terminal_penalty)
         self.return_scaler = return_scaler or ReturnScaler(float(rtg.min()), float(rtg.max()))
-        self.raw_returns = rtg
         # Tensors gathered from at every batch.
         self._states = self.normalizer.normalize(torch.from_numpy(episodes.observations))
         self._actions = torch.from_numpy(episodes.actions)
@@ -157,11 +156,11 @@ class WindowDataset:
 
     def sample(self, batch_size: int, generator: torch.Generator) -> WindowBatch:
         starts = torch.randint(len(self), (batch_size,), generator=generator)
-        plans = self._states[self.window_indices(starts)]
+        windows = self._states[self.window_indices(starts)]
         pick = torch.randint(len(self._id_steps), (batch_size,), generator=generator)
         k = self._id_steps[pick]
         return WindowBatch(
-            plans=plans,
+            windows=windows,
             returns=self._returns[starts],
             id_states=self._states[k],
             id_next_states=self._states[k + self.stride],

@@ -9,15 +9,12 @@ replaces those four functions with copies that cast the joint type with `int()`.
 
 from __future__ import annotations
 
-from typing import TYPE_CHECKING, Any
+from typing import Any
 
 import gymnasium as gym
 import mujoco
 import numpy as np
 from gymnasium_robotics.utils import mujoco_utils
-
-if TYPE_CHECKING:
-    from stp.tasks import TaskSpec
 
 _PATCH_MARK = "_stp_joint_type_patch"
 
@@ -106,18 +103,17 @@ class FlatKitchenObservation(gym.ObservationWrapper):
         return flatten_kitchen_obs(observation)
 
 
-def make_kitchen_env(spec: TaskSpec, render_mode: str | None = None) -> gym.Env:
-    """FrankaKitchen for `spec`, truncated at `spec.episode_length`, with flat observations."""
+def make_kitchen_env(env_id: str, episode_length: int, **env_kwargs: Any) -> gym.Env:
+    """FrankaKitchen `env_id`, truncated at `episode_length`, with flat observations."""
     import gymnasium_robotics
 
     gym.register_envs(gymnasium_robotics)
     env = gym.make(
-        spec.env_id,
-        max_episode_steps=spec.episode_length,
-        render_mode=render_mode,
+        env_id,
+        max_episode_steps=episode_length,
         # The checker only warns that KitchenEnv reuses its observation arrays between
         # calls; FlatKitchenObservation hands out copies.
         disable_env_checker=True,
-        **spec.env_kwargs,
+        **env_kwargs,
     )
     return FlatKitchenObservation(env)

@@ -96,6 +96,12 @@ MAZE_LAYOUTS: dict[str, MazeLayout] = {
 }
 
 
+def goal_reward(layout: MazeLayout, xy: np.ndarray) -> np.ndarray:
+    """D4RL maze2d's sparse reward: 1.0 within 0.5 of the goal cell's centre. (..., 2) -> (...)."""
+    distance = np.linalg.norm(np.asarray(xy) - layout.goal_xy, axis=-1)
+    return (distance <= D4RL_GOAL_RADIUS).astype(np.float64)
+
+
 def feasibility_penalty(layout: MazeLayout, xy: np.ndarray) -> np.ndarray:
     """Psi(x): how many plan states lie inside walls. (..., H, 2) xy -> (...) float."""
     return layout.in_wall(xy).sum(axis=-1).astype(np.float64)
@@ -109,10 +115,9 @@ class Maze2DEnv(gym.Wrapper):
     The start is a random free cell (not the goal's) plus U(-0.1, 0.1) jitter, as in D4RL.
     """
 
-    def __init__(self, layout: MazeLayout, render_mode: str | None = None):
+    def __init__(self, layout: MazeLayout):
         env = PointMazeEnv(
             maze_map=[list(row) for row in layout.wall_map],
-            render_mode=render_mode,
             continuing_task=True,
             reset_target=False,
         )
@@ -134,15 +139,12 @@ class Maze2DEnv(gym.Wrapper):
     def step(self, action):
         obs, _, _, truncated, info = self.env.step(action)
         state = obs["observation"].astype(np.float64)
-        distance = float(np.linalg.norm(state[:2] - self._goal))
-        reward = float(distance <= D4RL_GOAL_RADIUS)
-        info["success"] = distance <= D4RL_GOAL_RADIUS
+        reward = float(goal_reward(self.layout, state[:2]))
+        info["success"] = reward > 0
         return state, reward, False, truncated, info
 
 
-def make_maze2d_env(
-    layout_name: str, episode_length: int, render_mode: str | None = None
-) -> gym.Env:
+def make_maze2d_env(layout_name: str, episode_length: int) -> gym.Env:
     """Maze2D evaluation environment for `layout_name`, truncated at `episode_length`."""
-    env = Maze2DEnv(MAZE_LAYOUTS[layout_name], render_mode=render_mode)
+    env = Maze2DEnv(MAZE_LAYOUTS[layout_name])
     return gym.wrappers.TimeLimit(env, max_episode_steps=episode_length)

@@ -7,23 +7,11 @@ import json
 from pathlib import Path
 
 from stp.envs.maze import MAZE_LAYOUTS
+from stp.envs.rollout import rollout
 from stp.evaluation.plots import plot_rollouts
-from stp.evaluation.rollout import rollout
 from stp.evaluation.scores import ScoreSummary, summarize
 from stp.planning.planner import PlannerConfig, STPPlanner
 from stp.training.run_dir import load_run
-
-
-def variant_label(config: PlannerConfig, steps: int, candidates: int) -> str:
-    """A file-name-safe name of the planner settings, e.g. K3-C30-warm-fea5."""
-    label = f"K{steps}-C{candidates}-{'warm' if config.warm_start else 'nowarm'}"
-    if config.warm_start and config.warm_start_t != 0.3:
-        label += f"{config.warm_start_t:g}"
-    if config.warm_start and config.warm_start_shift:
-        label += "-shift"
-    if config.noise_seed:
-        label += f"-noise{config.noise_seed}"
-    return label + (f"-fea{config.feasibility_weight:g}" if config.feasibility else "-nofea")
 
 
 def evaluate_run(
@@ -47,9 +35,8 @@ def evaluate_run(
             f"{run_dir} was trained on {len(run.normalizer.mean)}-dim observations but "
             f"{run.task.env_id} gives {env_dim}; train on data from this environment"
         )
-    steps = planner.sampling_steps or run.task.sampling_steps
-    candidates = planner.candidates or run.task.candidates
-    label = variant_label(planner, steps, candidates)
+    planner = planner.resolve(run.task)
+    label = planner.label()
     record = (0, run.task.episode_length // 4) if plot else ()
 
     def make_planner(first: int, action_space) -> STPPlanner:
@@ -57,7 +44,17 @@ def evaluate_run(
         config = dataclasses.replace(planner, noise_seed=planner.noise_seed + first)
         return STPPlanner(run, config, action_space.low, action_space.high)
 
-    result = rollout(run.task, make_planner, episodes, seed, parallel, record, progress=progress)
+    result = rollout(
+        run.task.make_env,
+        run.task.episode_length,
+        make_planner,
+        episodes,
+        seed,
+        parallel,
+        record,
+        progress=progress,
+        desc=f"evaluate {run.task.name}",
+    )
     summary = summarize(run.task, result.returns, result.successes)
     out_dir = Path(run_dir) / "eval"
     out_dir.mkdir(parents=True, exist_ok=True)
@@ -66,7 +63,7 @@ def evaluate_run(
     payload = {
         **summary.to_dict(),
         "protocol": "D4RL: normalised plain sum of rewards per episode",
-        "planner": {**planner.__dict__, "sampling_steps": steps, "candidates": candidates},
+        "planner": dataclasses.asdict(planner),
         "train_step": run.step,
         "seed": seed,
         "returns": result.returns.tolist(),

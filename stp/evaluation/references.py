@@ -8,8 +8,8 @@ from __future__ import annotations
 
 import numpy as np
 
-from stp.data.generate.maze import WaypointController
 from stp.envs.maze import MAZE_LAYOUTS
+from stp.envs.maze_controller import WaypointController
 from stp.evaluation.scores import ScoreSummary, summarize
 from stp.tasks import TaskSpec
 

@@ -49,7 +49,7 @@ class DiTBlock(nn.Module):
         self.attn = nn.MultiheadAttention(hidden, heads, batch_first=True)
         self.norm2 = nn.LayerNorm(hidden, elementwise_affine=False, eps=1e-6)
         inner = int(hidden * mlp_ratio)
-        # Exact GELU rather than DiT's tanh approximation: 5x faster on CPU, same role.
+        # Exact GELU rather than DiT's tanh approximation: far cheaper on CPU, same role.
         self.mlp = nn.Sequential(nn.Linear(hidden, inner), nn.GELU(), nn.Linear(inner, hidden))
         self.adaLN_modulation = nn.Sequential(nn.SiLU(), nn.Linear(hidden, 6 * hidden))
         nn.init.zeros_(self.adaLN_modulation[-1].weight)

@@ -12,6 +12,7 @@ is exact, when M = 1; linear interpolation otherwise; the last token is held).
 
 from __future__ import annotations
 
+import dataclasses
 from dataclasses import dataclass
 
 import numpy as np
@@ -19,6 +20,7 @@ import torch
 
 from stp.envs.maze import MAZE_LAYOUTS, feasibility_penalty
 from stp.planning.sampler import sample_plans, warm_start
+from stp.tasks import TaskSpec
 from stp.training.run_dir import TrainedRun
 
 
@@ -40,6 +42,26 @@ class PlannerConfig:
         _require(self.candidates is None or self.candidates >= 1, "--candidates >= 1")
         _require(0.0 <= self.warm_start_t < 1.0, "--warm-start-t in [0, 1)")
         _require(self.feasibility_weight >= 0.0, "--feasibility-weight >= 0")
+
+    def resolve(self, task: TaskSpec) -> PlannerConfig:
+        """K and C filled from `task` where not given: the one place they are defaulted."""
+        return dataclasses.replace(
+            self,
+            sampling_steps=self.sampling_steps or task.sampling_steps,
+            candidates=self.candidates or task.candidates,
+        )
+
+    def label(self) -> str:
+        """A file-name-safe name of resolved settings, e.g. K3-C30-warm-fea5."""
+        label = f"K{self.sampling_steps}-C{self.candidates}-"
+        label += "warm" if self.warm_start else "nowarm"
+        if self.warm_start and self.warm_start_t != 0.3:
+            label += f"{self.warm_start_t:g}"
+        if self.warm_start and self.warm_start_shift:
+            label += "-shift"
+        if self.noise_seed:
+            label += f"-noise{self.noise_seed}"
+        return label + (f"-fea{self.feasibility_weight:g}" if self.feasibility else "-nofea")
 
 
 def shift_one_step(plans: torch.Tensor, stride: int) -> torch.Tensor:
@@ -64,6 +86,8 @@ class PlanStep:
 
 
 class STPPlanner:
+    """Algorithm 1's planning step over a trained run; one noise stream per environment."""
+
     def __init__(
         self,
         run: TrainedRun,
@@ -71,12 +95,13 @@ class STPPlanner:
         action_low: np.ndarray,
         action_high: np.ndarray,
     ):
+        if config.sampling_steps is None or config.candidates is None:
+            config = config.resolve(run.task)
         self.run = run
         self.config = config
-        self.steps = config.sampling_steps or run.task.sampling_steps  # None: the task's
-        self.candidates = config.candidates or run.task.candidates
-        self.model = run.networks.sampling_planner
-        self.step_conditioned = run.config.objective.lambda_sc > 0
+        self.steps: int = config.sampling_steps  # type: ignore[assignment]
+        self.candidates: int = config.candidates  # type: ignore[assignment]
+        self.model = run.networks.sampling_model
         layout = MAZE_LAYOUTS.get(run.task.maze or "") if run.task.domain == "maze2d" else None
         self.layout = layout if config.feasibility else None
         self.action_low = torch.as_tensor(action_low, dtype=torch.float32)
@@ -118,8 +143,8 @@ class STPPlanner:
             x_start,
             self.steps,
             t_start,
-            self.step_conditioned,
-            min_trained_step=2 * self.run.config.objective.min_step,
+            self.run.step_conditioned,
+            min_trained_step=self.run.min_trained_step,
         )
         scores = self.run.networks.critic(plans).view(n, c)
         plans_raw = self.run.normalizer.unnormalize(plans).view(n, c, h, -1)

@@ -4,8 +4,8 @@ x_{t+d} = x_t + d S(x_t, t, d | s_k), with token 0 held at s_k after every step.
 noise t runs 0 -> 1 with d = 1/K; a warm start begins at t_start (0.3 in the paper) and
 takes K steps of d = (1 - t_start) / K. A model trained by flow matching alone is always
 asked for d = 0 (its only trained step), which makes this plain Euler integration.
-Large batches are sampled in chunks: on CPU, 512 plans at a time run about 1.6x faster
-than 1500 at once (the activations stay in cache).
+Large batches are sampled in chunks of 512 plans, which keeps the activations in
+cache on a CPU (benchmarks/planning_latency.py measures the effect).
 """
 
 from __future__ import annotations

@@ -28,6 +28,20 @@ def load_checkpoint(path: Path) -> dict[str, Any]:
         raise CheckpointError(f"{path}: not a readable stp checkpoint ({error})") from None
     if not isinstance(payload, dict) or "meta" not in payload:
         raise CheckpointError(f"{path}: not an stp checkpoint (no 'meta' entry)")
+    return _upgrade(payload)
+
+
+def _upgrade(payload: dict[str, Any]) -> dict[str, Any]:
+    """Checkpoints of stp 0.1 before the shortcut model was renamed load as today's."""
+    renames = {"ema_planner.": "ema_shortcut_model.", "planner.": "shortcut_model."}
+    networks = {}
+    for key, value in payload["networks"].items():
+        old = next((o for o in renames if key.startswith(o)), None)
+        networks[renames[old] + key[len(old) :] if old else key] = value
+    payload["networks"] = networks
+    objective = payload["config"]["objective"]
+    payload["meta"].setdefault("step_conditioned", objective["lambda_sc"] > 0)
+    payload["meta"].setdefault("min_trained_step", 2 * objective["min_step"])
     return payload
 
 

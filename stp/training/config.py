@@ -10,34 +10,9 @@ from typing import Literal
 
 import tyro
 
+from stp.models.config import ModelConfig, model_preset
 from stp.objectives.shortcut import ShortcutObjectiveConfig
-
-
-@dataclass
-class ModelConfig:
-    hidden: int = 64  # DiT width (d_model)
-    depth: int = 2  # DiT blocks
-    heads: int = 4  # attention heads per block
-    mlp_ratio: float = 4.0  # DiT MLP width as a multiple of `hidden`
-    critic_hidden: int = 256  # critic MLP width
-    critic_layers: int = 3  # critic MLP hidden layers
-    id_hidden: int = 256  # inverse-dynamics MLP width
-    id_layers: int = 3  # inverse-dynamics MLP hidden layers
-
-
-# `paper` is the closest public planner's scale; depth 8 for AntMaze is applied by
-# `model_preset`. `cpu` trains the main job in minutes on 2 cores.
-PRESETS: dict[str, ModelConfig] = {
-    "cpu": ModelConfig(hidden=64, depth=2, heads=4),
-    "paper": ModelConfig(hidden=256, depth=2, heads=4),
-}
-
-
-def model_preset(preset: str, domain: str) -> ModelConfig:
-    config = dataclasses.replace(PRESETS[preset])
-    if preset == "paper" and domain == "antmaze":
-        config.depth = 8
-    return config
+from stp.tasks import get_task
 
 
 @dataclass
@@ -47,7 +22,9 @@ class DataConfig:
     data_dir: Path | None = (
         None  # where generated data lives (default $STP_DATA_DIR or ~/.cache/stp)
     )
-    num_steps: int | None = None  # transitions to generate (default: D4RL's size for the task)
+    num_transitions: int | None = (
+        None  # transitions to generate (default: D4RL's size for the task)
+    )
     seed: int = 0  # data-generation seed
 
 
@@ -110,4 +87,32 @@ def config_from_dict(raw: dict) -> TrainConfig:
         data=DataConfig(**data),
         model=ModelConfig(**model) if model is not None else None,
         run_dir=Path(run_dir) if run_dir is not None else None,
+    )
+
+
+def resolve_config(config: TrainConfig) -> TrainConfig:
+    """Fill every task-dependent default, so the saved config says exactly what ran.
+
+    The only place these defaults are resolved; everything downstream reads the result.
+    """
+    task = get_task(config.task)
+    return dataclasses.replace(
+        config,
+        steps=config.steps if config.steps is not None else task.train_steps,
+        horizon=task.horizon if config.horizon is None else config.horizon,
+        stride=task.stride if config.stride is None else config.stride,
+        discount=config.discount if config.discount is not None else task.discount,
+        model=config.model or model_preset(config.preset, task.domain),
+        run_dir=config.run_dir or Path("runs") / f"{config.task}-{config.preset}-seed{config.seed}",
+    )
+
+
+def is_resolved(config: TrainConfig) -> bool:
+    return None not in (
+        config.steps,
+        config.horizon,
+        config.stride,
+        config.discount,
+        config.model,
+        config.run_dir,
     )

@@ -1,16 +1,17 @@
-"""The run directory: config, statistics, checkpoints, logs and evaluation results."""
+"""The run directory: config, checkpoints, logs and evaluation results; start or resume."""
 
 from __future__ import annotations
 
+import dataclasses
 import json
 from dataclasses import dataclass
 from pathlib import Path
 
-from stp.data.windows import Normalizer, ReturnScaler
+from stp.data.windows import Normalizer
 from stp.models.networks import STPNetworks
 from stp.tasks import TaskSpec, get_task
 from stp.training.checkpoint import load_checkpoint
-from stp.training.config import TrainConfig, config_from_dict, config_to_dict
+from stp.training.config import TrainConfig, config_from_dict, config_to_dict, is_resolved
 
 
 @dataclass(frozen=True)
@@ -20,10 +21,6 @@ class RunPaths:
     @property
     def config(self) -> Path:
         return self.root / "config.json"
-
-    @property
-    def statistics(self) -> Path:
-        return self.root / "statistics.json"
 
     @property
     def last(self) -> Path:
@@ -53,18 +50,45 @@ def read_config(run_dir: Path) -> TrainConfig:
     return config_from_dict(json.loads(paths.config.read_text()))
 
 
+def resumes(config: TrainConfig) -> bool:
+    """Whether `config`'s run directory holds this very run (resume) or nothing (start).
+
+    A directory holding a run with other settings is refused: its checkpoints would mix
+    two runs. Used by `stp run` and the benchmarks, which rerun the same command.
+    """
+    assert is_resolved(config), "resolve_config() first"
+    paths = RunPaths(Path(config.run_dir))  # type: ignore[arg-type]
+    if not paths.last.exists():
+        return False
+    saved = config_to_dict(read_config(paths.root))
+    wanted = config_to_dict(config)
+    changed = sorted(k for k in wanted if k != "run_dir" and saved.get(k) != wanted[k])
+    if changed:
+        raise FileExistsError(
+            f"{paths.root} holds a run with other settings ({', '.join(changed)}); "
+            "pass another --run-dir, or delete it to start over"
+        )
+    return True
+
+
+def resume_config(run_dir: Path, steps: int | None = None) -> TrainConfig:
+    """The saved config of the run in `run_dir`, its end moved to `steps` if given."""
+    config = dataclasses.replace(read_config(run_dir), run_dir=Path(run_dir))
+    return config if steps is None else dataclasses.replace(config, steps=steps)
+
+
 @dataclass
 class TrainedRun:
     """Everything the planner needs from a finished (or interrupted) training run."""
 
     task: TaskSpec
-    config: TrainConfig
     networks: STPNetworks
     normalizer: Normalizer
-    return_scaler: ReturnScaler
     horizon: int
     stride: int
     step: int
+    step_conditioned: bool  # trained with lambda_SC > 0: sampling passes d to the model
+    min_trained_step: float  # smallest d > 0 it was trained on; smaller steps run as d = 0
 
 
 def load_run(run_dir: Path) -> TrainedRun:
@@ -78,18 +102,18 @@ def load_run(run_dir: Path) -> TrainedRun:
         meta["obs_dim"],
         meta["action_dim"],
         meta["horizon"],
-        config.model,  # type: ignore[arg-type]  # filled in by the trainer
+        config.model,  # type: ignore[arg-type]  # filled in by resolve_config
         relative_xy=meta["relative_xy"],
     )
     networks.load_state_dict(payload["networks"])
     networks.eval()
     return TrainedRun(
         task=task,
-        config=config,
         networks=networks,
         normalizer=Normalizer.from_state_dict(payload["normalizer"]),
-        return_scaler=ReturnScaler.from_state_dict(payload["return_scaler"]),
         horizon=meta["horizon"],
         stride=meta["stride"],
         step=meta["step"],
+        step_conditioned=meta["step_conditioned"],
+        min_trained_step=meta["min_trained_step"],
     )

@@ -1,126 +1,179 @@
-"""The single training stage, top to bottom: planner, critic and inverse dynamics at once.
+"""The single training stage, top to bottom: shortcut model, critic and inverse dynamics at once.
 
-Each step draws one batch of windows and inverse-dynamics tuples and takes one AdamW
-step on L_STP + L_critic + L_ID (the three networks share no parameters, so this is
-three independent regressions in one loop). All randomness flows from one
-`torch.Generator` saved in every checkpoint, so a resumed run replays the same batches.
+`train` reads as the loop it runs: restore a checkpoint (when resuming), load the data,
+build the networks and optimiser, then step, log and checkpoint. Each step draws one batch
+of windows and inverse-dynamics tuples and takes one AdamW step on
+L_STP + L_critic + L_ID (the networks share no parameters: three regressions in one loop).
+All randomness flows from one `torch.Generator` saved in every checkpoint, so a resumed
+run replays the same batches. Data are never generated here: `stp run` and
+`stp data generate` do that as their own step.
 """
 
 from __future__ import annotations
 
 import csv
-import dataclasses
-import json
 import math
 import time
+from dataclasses import dataclass
 from pathlib import Path
+from typing import Any
 
 import torch
-from torch.nn import functional as F
 from torch.utils.tensorboard import SummaryWriter
 from tqdm import tqdm
 
 from stp.data.sources import load_task_episodes
-from stp.data.windows import Normalizer, ReturnScaler, WindowDataset
+from stp.data.windows import Normalizer, ReturnScaler, WindowBatch, WindowDataset
 from stp.models.networks import STPNetworks
+from stp.objectives.critic import critic_loss
+from stp.objectives.inverse_dynamics import inverse_dynamics_loss
 from stp.objectives.shortcut import shortcut_loss, shortcut_targets
-from stp.tasks import get_task
+from stp.tasks import TaskSpec, get_task
 from stp.training.checkpoint import check_compatible, load_checkpoint, save_checkpoint
-from stp.training.config import TrainConfig, config_to_dict, model_preset
-from stp.training.run_dir import RunPaths, read_config, write_config
+from stp.training.config import TrainConfig, config_to_dict, is_resolved, resolve_config
+from stp.training.run_dir import RunPaths, resume_config, write_config
+
+LOSS_KEYS = ("loss_fm", "loss_sc", "loss_critic", "loss_id")
 
 
 class TrainingDiverged(ValueError):
     """The loss became NaN or inf; the last good checkpoint is kept."""
 
 
-def default_run_dir(config: TrainConfig) -> Path:
-    return Path("runs") / f"{config.task}-{config.preset}-seed{config.seed}"
+@dataclass
+class TrainingState:
+    """Everything a step changes, and so everything a checkpoint holds."""
+
+    networks: STPNetworks
+    optimizer: torch.optim.Optimizer
+    generator: torch.Generator  # the one source of randomness: batches, noise, t and d
+    step: int  # gradient steps taken
 
 
-def resolve_config(config: TrainConfig) -> TrainConfig:
-    """Fill the task-dependent defaults so the saved config says exactly what ran."""
-    task = get_task(config.task)
-    return dataclasses.replace(
-        config,
-        steps=config.steps if config.steps is not None else task.train_steps,
-        horizon=task.horizon if config.horizon is None else config.horizon,
-        stride=task.stride if config.stride is None else config.stride,
-        discount=config.discount if config.discount is not None else task.discount,
-        model=config.model or model_preset(config.preset, task.domain),
-        run_dir=config.run_dir or default_run_dir(config),
-    )
+def train(config: TrainConfig, resume: bool = False, progress: bool = True) -> Path:
+    """Train all three networks of `config`; returns the run directory.
 
-
-def train(
-    config: TrainConfig | None = None,
-    resume: Path | None = None,
-    progress: bool = True,
-    steps: int | None = None,
-) -> Path:
-    """Train all three networks; returns the run directory.
-
-    `resume` continues the run in that directory with its saved config (`config` is
-    then ignored); `steps` then moves its end, e.g. to train a finished run further.
+    `resume` continues the run in `config.run_dir` from its last checkpoint (see
+    `run_dir.resumes` and `resume_training`); without it the directory must be new.
     """
-    if resume is not None:
-        config = dataclasses.replace(read_config(resume), run_dir=Path(resume))
-        if steps is not None:
-            config = dataclasses.replace(config, steps=steps)
-    if config is None:
-        raise ValueError("train() needs a config, or resume= a run directory")
-    config = resolve_config(config)
+    if not is_resolved(config):
+        config = resolve_config(config)
     task = get_task(config.task)
     paths = RunPaths(Path(config.run_dir))  # type: ignore[arg-type]
-    if resume is None and paths.last.exists():
+
+    # 1. Restore: the checkpoint keeps the statistics the run was started with.
+    payload = restore(paths, config) if resume else None
+    if payload is None and paths.last.exists():
         raise FileExistsError(
             f"{paths.root} already holds a run; continue it with "
             f"`stp train --resume {paths.root}` or choose another --run-dir"
         )
-    assert config.horizon and config.stride and config.model and config.discount is not None
 
-    # A resumed run keeps its checkpoint's statistics rather than refitting them.
-    payload = load_checkpoint(paths.last) if resume is not None and paths.last.exists() else None
-    if payload is not None and payload["meta"]["step"] > config.steps:
-        raise ValueError(
-            f"{paths.root} is already at step {payload['meta']['step']}; "
-            "--steps must be at least that"
-        )
-
-    # Data: windows, critic targets and inverse-dynamics tuples.
+    # 2. Data: windows, critic targets and inverse-dynamics tuples.
     episodes = load_task_episodes(
         task,
         source=config.data.source,
         path=config.data.path,
         data_dir=config.data.data_dir,
-        num_steps=config.data.num_steps,
+        num_transitions=config.data.num_transitions,
         seed=config.data.seed,
-        generate_if_missing=True,
-        progress=progress,
     )
-    data_fingerprint = episodes.fingerprint()
+    fingerprint = episodes.fingerprint()
     if payload is not None:
         check_compatible(
-            paths.last, payload, task.name, episodes.obs_dim, config.horizon, data_fingerprint
+            paths.last, payload, task.name, episodes.obs_dim, config.horizon, fingerprint
         )
     dataset = WindowDataset(
         episodes,
-        config.horizon,
-        config.stride,
-        config.discount,
+        config.horizon,  # type: ignore[arg-type]
+        config.stride,  # type: ignore[arg-type]
+        config.discount,  # type: ignore[arg-type]
         task.absorbing_end,
         normalizer=Normalizer.from_state_dict(payload["normalizer"]) if payload else None,
         return_scaler=ReturnScaler.from_state_dict(payload["return_scaler"]) if payload else None,
         terminal_penalty=task.terminal_penalty,
     )
 
-    # Networks, optimiser, randomness.
+    # 3. Build: networks, optimiser and the generator, restored when resuming.
+    state = build(config, task, dataset, payload)
+    write_config(paths, config)
+    meta = {
+        "task": task.name,
+        "obs_dim": dataset.obs_dim,
+        "action_dim": dataset.action_dim,
+        "horizon": config.horizon,
+        "stride": config.stride,
+        "relative_xy": task.relative_xy,
+        "data_fingerprint": fingerprint,
+        # What inference needs to know about the objective, so planning never reads it.
+        "step_conditioned": config.objective.lambda_sc > 0,
+        "min_trained_step": 2 * config.objective.min_step,
+    }
+
+    # 4. Step, log, checkpoint.
+    steps: int = config.steps  # type: ignore[assignment]
+    with TrainingLog(paths, state.step) as log:
+        bar = tqdm(
+            range(state.step, steps),
+            initial=state.step,
+            total=steps,
+            desc=f"train {task.name}",
+            disable=not progress,
+        )
+        for step in bar:
+            batch = dataset.sample(config.batch_size, state.generator)
+            losses = train_step(state, batch, config)
+            if not math.isfinite(losses["loss"]):
+                raise TrainingDiverged(
+                    f"loss became {losses['loss']} at step {step}; the last good checkpoint "
+                    f"is {paths.last} - lower --lr or check the data for outliers"
+                )
+            done = state.step
+            if done % config.log_every == 0 or done == steps:
+                rate = log.write(done, losses)
+                bar.set_postfix(
+                    fm=f"{losses['loss_fm']:.3f}",
+                    sc=f"{losses['loss_sc']:.3f}",
+                    v=f"{losses['loss_critic']:.3f}",
+                    id=f"{losses['loss_id']:.3f}",
+                    sps=f"{rate:.1f}",
+                )
+            if done % config.checkpoint_every == 0 or done == steps:
+                snapshot = checkpoint(state, meta, config, dataset)
+                save_checkpoint(paths.last, snapshot)
+                if done % config.checkpoint_every == 0:
+                    save_checkpoint(paths.periodic(done), snapshot)
+    return paths.root
+
+
+def resume_training(run_dir: Path, steps: int | None = None, progress: bool = True) -> Path:
+    """Continue the run in `run_dir` with its saved config; `steps` moves its end."""
+    return train(resolve_config(resume_config(run_dir, steps)), resume=True, progress=progress)
+
+
+def restore(paths: RunPaths, config: TrainConfig) -> dict[str, Any] | None:
+    """The last checkpoint of the run to resume (None if it has none yet)."""
+    if not paths.last.exists():
+        return None
+    payload = load_checkpoint(paths.last)
+    if payload["meta"]["step"] > config.steps:  # type: ignore[operator]
+        raise ValueError(
+            f"{paths.root} is already at step {payload['meta']['step']}; "
+            "--steps must be at least that"
+        )
+    return payload
+
+
+def build(
+    config: TrainConfig, task: TaskSpec, dataset: WindowDataset, payload: dict[str, Any] | None
+) -> TrainingState:
+    """Fresh networks seeded by `config.seed`, or the checkpoint's state when resuming."""
     torch.manual_seed(config.seed)
     networks = STPNetworks(
-        episodes.obs_dim,
-        episodes.action_dim,
-        config.horizon,
-        config.model,
+        dataset.obs_dim,
+        dataset.action_dim,
+        config.horizon,  # type: ignore[arg-type]
+        config.model,  # type: ignore[arg-type]
         ema_decay=config.ema_decay,
         relative_xy=task.relative_xy,
     )
@@ -129,123 +182,97 @@ def train(
         lr=config.lr,
         weight_decay=config.weight_decay,
     )
-    generator = torch.Generator().manual_seed(config.seed)
-    start_step = 0
+    state = TrainingState(networks, optimizer, torch.Generator().manual_seed(config.seed), 0)
     if payload is not None:
         networks.load_state_dict(payload["networks"])
         optimizer.load_state_dict(payload["optimizer"])
-        generator.set_state(payload["generator"])
-        start_step = payload["meta"]["step"]
-    write_config(paths, config)
-    paths.statistics.write_text(
-        json.dumps(
-            {
-                "normalizer": dataset.normalizer.state_dict(),
-                "return_scaler": dataset.return_scaler.state_dict(),
-            },
-            indent=2,
-        )
-        + "\n"
+        state.generator.set_state(payload["generator"])
+        state.step = payload["meta"]["step"]
+    return state
+
+
+def train_step(state: TrainingState, batch: WindowBatch, config: TrainConfig) -> dict[str, float]:
+    """One AdamW step on L_STP + L_critic + L_ID; returns the total and its four terms.
+
+    A non-finite total is returned without a step, so the caller can stop on it.
+    """
+    networks, objective = state.networks, config.objective
+    condition = batch.windows[:, 0]  # (B, obs_dim) the current state s_k
+    # Shortcut model: flow matching + self-consistency (objectives/shortcut.py). Its
+    # bootstrap targets come from the EMA copy unless `ema_targets` is off.
+    teacher = networks.sampling_model if objective.ema_targets else networks.shortcut_model
+    targets = shortcut_targets(batch.windows, condition, teacher, objective, state.generator)
+    prediction = networks.shortcut_model(targets.x_t, targets.t, targets.d, condition)
+    loss_shortcut, terms = shortcut_loss(prediction, targets, objective.lambda_sc)
+    loss_critic = critic_loss(networks.critic, batch.windows, batch.returns)
+    loss_id = inverse_dynamics_loss(
+        networks.inverse_dynamics, batch.id_states, batch.id_next_states, batch.id_actions
     )
-    meta = {
-        "task": task.name,
-        "obs_dim": episodes.obs_dim,
-        "action_dim": episodes.action_dim,
-        "horizon": config.horizon,
-        "stride": config.stride,
-        "relative_xy": task.relative_xy,
-        "data_fingerprint": data_fingerprint,
+    loss = loss_shortcut + loss_critic + loss_id
+    losses = {"loss": loss.item(), **terms, "loss_critic": loss_critic.item()}
+    losses["loss_id"] = loss_id.item()
+    if not math.isfinite(losses["loss"]):
+        return losses
+
+    state.optimizer.zero_grad(set_to_none=True)
+    loss.backward()
+    for group in state.optimizer.param_groups:
+        torch.nn.utils.clip_grad_norm_(group["params"], config.grad_clip)
+    state.optimizer.step()
+    networks.update_ema()
+    state.step += 1
+    return losses
+
+
+def checkpoint(
+    state: TrainingState, meta: dict[str, Any], config: TrainConfig, dataset: WindowDataset
+) -> dict[str, Any]:
+    """What `save_checkpoint` writes: enough to resume exactly and to plan."""
+    return {
+        "meta": {**meta, "step": state.step},
+        "config": config_to_dict(config),
+        "networks": state.networks.state_dict(),
+        "optimizer": state.optimizer.state_dict(),
+        "generator": state.generator.get_state(),
+        "normalizer": dataset.normalizer.state_dict(),
+        "return_scaler": dataset.return_scaler.state_dict(),
     }
 
-    def checkpoint(step: int) -> dict:
-        return {
-            "meta": {**meta, "step": step},
-            "config": config_to_dict(config),
-            "networks": networks.state_dict(),
-            "optimizer": optimizer.state_dict(),
-            "generator": generator.get_state(),
-            "normalizer": dataset.normalizer.state_dict(),
-            "return_scaler": dataset.return_scaler.state_dict(),
-        }
 
-    objective = config.objective
-    target_planner = networks.sampling_planner if objective.ema_targets else networks.planner
-    writer = SummaryWriter(str(paths.tensorboard), purge_step=start_step or None)
-    new_log = start_step == 0 or not paths.log_csv.exists()
-    if not new_log:
-        # Rows logged after the checkpoint we resume from will be logged again.
-        rows = paths.log_csv.read_text().splitlines(keepends=True)
-        kept = rows[:1] + [r for r in rows[1:] if int(r.split(",")[0]) <= start_step]
-        paths.log_csv.write_text("".join(kept))
-    with open(paths.log_csv, "w" if new_log else "a", newline="") as log_file:
-        log = csv.writer(log_file)
-        if new_log:
-            log.writerow(["step", "loss_fm", "loss_sc", "loss_critic", "loss_id", "steps_per_s"])
-        bar = tqdm(
-            range(start_step, config.steps),
-            initial=start_step,
-            total=config.steps,
-            desc=f"train {task.name}",
-            disable=not progress,
+class TrainingLog:
+    """log.csv and TensorBoard; on resume, rows past the checkpoint are dropped first."""
+
+    def __init__(self, paths: RunPaths, start_step: int):
+        self.paths, self.start_step = paths, start_step
+
+    def __enter__(self) -> TrainingLog:
+        new = self.start_step == 0 or not self.paths.log_csv.exists()
+        if not new:
+            # Rows logged after the checkpoint we resume from will be logged again.
+            rows = self.paths.log_csv.read_text().splitlines(keepends=True)
+            kept = rows[:1] + [r for r in rows[1:] if int(r.split(",")[0]) <= self.start_step]
+            self.paths.log_csv.write_text("".join(kept))
+        self.file = open(self.paths.log_csv, "w" if new else "a", newline="")
+        self.csv = csv.writer(self.file)
+        if new:
+            self.csv.writerow(["step", *LOSS_KEYS, "steps_per_s"])
+        self.tensorboard = SummaryWriter(
+            str(self.paths.tensorboard), purge_step=self.start_step or None
         )
-        tick = time.perf_counter()
-        for step in bar:
-            batch = dataset.sample(config.batch_size, generator)
-            state = batch.plans[:, 0]  # (B, obs_dim) the condition s_k
+        self.last_step, self.tick = self.start_step, time.perf_counter()
+        return self
 
-            # Shortcut planner: flow matching + self-consistency (objectives/shortcut.py).
-            targets = shortcut_targets(batch.plans, state, target_planner, objective, generator)
-            prediction = networks.planner(targets.x_t, targets.t, targets.d, state)
-            loss_planner, terms = shortcut_loss(prediction, targets, objective.lambda_sc)
-            # Critic: plan -> scaled discounted return. Inverse dynamics: (s_k, s_k+M) -> a_k.
-            loss_critic = F.mse_loss(networks.critic(batch.plans), batch.returns)
-            loss_id = F.mse_loss(
-                networks.inverse_dynamics(batch.id_states, batch.id_next_states),
-                batch.id_actions,
-            )
-            loss = loss_planner + loss_critic + loss_id
-            if not math.isfinite(loss.item()):
-                raise TrainingDiverged(
-                    f"loss became {loss.item()} at step {step}; the last good checkpoint "
-                    f"is {paths.last} - lower --lr or check the data for outliers"
-                )
+    def write(self, step: int, losses: dict[str, float]) -> float:
+        """Log one row at `step`; returns the steps per second since the previous row."""
+        now = time.perf_counter()
+        rate = (step - self.last_step) / max(now - self.tick, 1e-9)
+        self.last_step, self.tick = step, now
+        self.csv.writerow([step, *(f"{losses[k]:.6g}" for k in LOSS_KEYS), f"{rate:.2f}"])
+        self.file.flush()
+        for key, value in losses.items():
+            self.tensorboard.add_scalar(f"train/{key}", value, step)
+        return rate
 
-            optimizer.zero_grad(set_to_none=True)
-            loss.backward()
-            for group in optimizer.param_groups:
-                torch.nn.utils.clip_grad_norm_(group["params"], config.grad_clip)
-            optimizer.step()
-            networks.update_ema()
-
-            done = step + 1
-            if done % config.log_every == 0 or done == config.steps:
-                rate = config.log_every / max(time.perf_counter() - tick, 1e-9)
-                tick = time.perf_counter()
-                row = {**terms, "loss_critic": loss_critic.item(), "loss_id": loss_id.item()}
-                log.writerow(
-                    [
-                        done,
-                        *(
-                            f"{row[k]:.6g}"
-                            for k in ("loss_fm", "loss_sc", "loss_critic", "loss_id")
-                        ),
-                        f"{rate:.2f}",
-                    ]
-                )
-                log_file.flush()
-                for key, value in row.items():
-                    writer.add_scalar(f"train/{key}", value, done)
-                bar.set_postfix(
-                    fm=f"{row['loss_fm']:.3f}",
-                    sc=f"{row['loss_sc']:.3f}",
-                    v=f"{row['loss_critic']:.3f}",
-                    id=f"{row['loss_id']:.3f}",
-                    sps=f"{rate:.1f}",
-                )
-            if done % config.checkpoint_every == 0 or done == config.steps:
-                snapshot = checkpoint(done)
-                save_checkpoint(paths.last, snapshot)
-                if done % config.checkpoint_every == 0:
-                    save_checkpoint(paths.periodic(done), snapshot)
-    writer.close()
-    return paths.root
+    def __exit__(self, *exc: object) -> None:
+        self.file.close()
+        self.tensorboard.close()

@@ -51,7 +51,8 @@ def test_roundtrip_splits_at_terminals_or_timeouts(tmp_path: Path) -> None:
     np.testing.assert_array_equal(episodes.terminals, arrays["terminals"])
     assert episodes.observations.dtype == np.float32
     assert episodes.terminals.dtype == bool
-    np.testing.assert_array_equal(episodes.episode_ids, [0, 0, 0, 1, 1, 1, 1, 2, 3, 3, 3, 3])
+    np.testing.assert_array_equal(episodes.starts, [0, 3, 7, 8])
+    np.testing.assert_array_equal(episodes.lengths, [3, 4, 1, 4])
 
 
 def test_roundtrip_without_timeouts_key(tmp_path: Path) -> None:
@@ -67,7 +68,7 @@ def test_rewrite_replaces_existing_file(tmp_path: Path) -> None:
     write_d4rl(path, _arrays(seed=0))
     write_d4rl(path, _arrays(n=10, seed=1))
     episodes = load_d4rl(path)
-    assert episodes.num_steps == 10
+    assert episodes.num_transitions == 10
     np.testing.assert_array_equal(episodes.observations, _arrays(n=10, seed=1)["observations"])
     assert sorted(p.name for p in tmp_path.iterdir()) == ["d.hdf5"]
 

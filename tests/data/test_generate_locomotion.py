@@ -18,7 +18,7 @@ from stp.data.generate.locomotion import (
     load_behaviour_policy,
 )
 from stp.data.paths import generated_dataset_path
-from stp.data.sources import default_num_steps, generate_dataset, load_task_episodes
+from stp.data.sources import default_num_transitions, generate_dataset, load_task_episodes
 from stp.tasks import get_task
 
 HOPPER = get_task("hopper-medium")
@@ -30,7 +30,7 @@ MEDIUM_STEPS = 500  # and its hopper-medium size
 @pytest.fixture
 def root(tiny_hopper) -> Path:
     """A data dir where hopper-medium was generated: policy trained, replay written."""
-    assert tiny_hopper.sac.max_steps == SAC_STEPS and tiny_hopper.medium_steps == MEDIUM_STEPS
+    assert tiny_hopper.sac.max_sac_steps == SAC_STEPS and tiny_hopper.medium_steps == MEDIUM_STEPS
     return tiny_hopper.root
 
 
@@ -51,7 +51,7 @@ def test_training_saves_policy_record_and_replay_file(root: Path) -> None:
     record = json.loads(policy.with_suffix(".json").read_text())
     assert record["sac_steps"] == SAC_STEPS and record["reached_target"] is False
     assert [step for step, _ in record["evaluations"]] == [150, 300]
-    assert record["config"]["max_steps"] == SAC_STEPS
+    assert record["config"]["max_sac_steps"] == SAC_STEPS
 
     replay_path = generated_dataset_path("hopper-medium-replay", None, 0, root)
     arrays, attrs = read_d4rl_arrays(replay_path)
@@ -79,7 +79,7 @@ def test_medium_file_has_d4rl_layout_and_exact_size(root: Path) -> None:
     assert arrays["terminals"].any(), "an untrained hopper falls within 500 steps"
     assert np.isfinite(attrs["behaviour_score"])
     episodes = load_d4rl(path)
-    assert episodes.num_steps == MEDIUM_STEPS and episodes.terminals.sum() > 0
+    assert episodes.num_transitions == MEDIUM_STEPS and episodes.terminals.sum() > 0
 
 
 def test_collection_is_deterministic_per_seed(root: Path) -> None:
@@ -95,17 +95,17 @@ def test_collection_is_deterministic_per_seed(root: Path) -> None:
 def test_medium_reuses_the_saved_policy(root: Path, tiny_hopper) -> None:
     policy = behaviour_policy_path(HOPPER, 0, root)
     before = policy.stat().st_mtime_ns
-    generate_dataset(HOPPER, 100, seed=0, root=root, progress=False, behaviour=tiny_hopper.sac)
+    generate_dataset(HOPPER, 100, seed=0, data_dir=root, progress=False, behaviour=tiny_hopper.sac)
     assert policy.stat().st_mtime_ns == before
     assert generated_dataset_path("hopper-medium", 100, 0, root).is_file()
 
 
 def test_replay_task_loads_and_refuses_a_size(root: Path) -> None:
-    assert default_num_steps(REPLAY) is None and default_num_steps(HOPPER) == 1_000_000
+    assert default_num_transitions(REPLAY) is None and default_num_transitions(HOPPER) == 1_000_000
     episodes = load_task_episodes(REPLAY, data_dir=root)
-    assert episodes.num_steps == SAC_STEPS
-    with pytest.raises(DatasetError, match="drop --num-steps"):
-        generate_dataset(REPLAY, 1000, seed=0, root=root, progress=False)
+    assert episodes.num_transitions == SAC_STEPS
+    with pytest.raises(DatasetError, match="drop --num-transitions"):
+        generate_dataset(REPLAY, 1000, seed=0, data_dir=root, progress=False)
 
 
 def test_replay_missing_beside_its_policy_is_refused(root: Path, tmp_path: Path) -> None:
@@ -114,7 +114,7 @@ def test_replay_missing_beside_its_policy_is_refused(root: Path, tmp_path: Path)
     copy.parent.mkdir(parents=True)
     copy.write_bytes(policy.read_bytes())
     with pytest.raises(DatasetError, match="delete that policy"):
-        generate_dataset(REPLAY, seed=0, root=tmp_path, progress=False)
+        generate_dataset(REPLAY, seed=0, data_dir=tmp_path, progress=False)
     assert copy.read_bytes() == policy.read_bytes()  # nothing of the user's was touched
 
 
@@ -144,7 +144,11 @@ def test_killed_sac_training_resumes_from_its_checkpoint(tmp_path: Path, monkeyp
     from stp.data.generate import locomotion
 
     config = BehaviourConfig(
-        max_steps=300, eval_every=150, eval_episodes=1, learning_starts=100, checkpoint_every=100
+        max_sac_steps=300,
+        eval_every=150,
+        eval_episodes=1,
+        learning_starts=100,
+        checkpoint_every=100,
     )
     evaluate = locomotion.evaluate_policy_score
 
@@ -155,7 +159,7 @@ def test_killed_sac_training_resumes_from_its_checkpoint(tmp_path: Path, monkeyp
 
     monkeypatch.setattr(locomotion, "evaluate_policy_score", crash_at_300)
     with pytest.raises(KeyboardInterrupt):
-        generate_dataset(REPLAY, seed=0, root=tmp_path, progress=False, behaviour=config)
+        generate_dataset(REPLAY, seed=0, data_dir=tmp_path, progress=False, behaviour=config)
     policy = behaviour_policy_path(HOPPER, 0, tmp_path)
     assert not policy.exists()
     assert sorted(p.name for p in policy.parent.iterdir()) == [
@@ -164,7 +168,7 @@ def test_killed_sac_training_resumes_from_its_checkpoint(tmp_path: Path, monkeyp
         "hopper-sac-seed0.partial.zip",
     ]
     monkeypatch.setattr(locomotion, "evaluate_policy_score", evaluate)
-    generate_dataset(REPLAY, seed=0, root=tmp_path, progress=False, behaviour=config)
+    generate_dataset(REPLAY, seed=0, data_dir=tmp_path, progress=False, behaviour=config)
     record = json.loads(policy.with_suffix(".json").read_text())
     assert [step for step, _ in record["evaluations"]] == [150, 300]  # 150 came from before
     arrays, _ = read_d4rl_arrays(generated_dataset_path("hopper-medium-replay", None, 0, tmp_path))
@@ -178,6 +182,6 @@ def test_killed_sac_training_resumes_from_its_checkpoint(tmp_path: Path, monkeyp
 
 
 def test_a_policy_short_of_its_target_is_reported(root: Path, tiny_hopper, capsys) -> None:
-    generate_dataset(HOPPER, 50, seed=0, root=root, progress=False, behaviour=tiny_hopper.sac)
+    generate_dataset(HOPPER, 50, seed=0, data_dir=root, progress=False, behaviour=tiny_hopper.sac)
     err = capsys.readouterr().err
     assert "hopper-sac-seed0.zip stopped at score" in err and "short of its target" in err

@@ -9,10 +9,11 @@ import pytest
 
 from stp.data.d4rl import load_d4rl
 from stp.data.episodes import DatasetError
-from stp.data.generate.maze import SOLVE_THRESHOLD, generate_maze2d, grid_distances
+from stp.data.generate.maze import generate_maze2d
 from stp.data.paths import generated_dataset_path
-from stp.data.sources import generate_dataset, load_task_episodes
+from stp.data.sources import generate_dataset, generate_if_missing, load_task_episodes
 from stp.envs.maze import D4RL_GOAL_RADIUS, MAZE_LAYOUTS
+from stp.envs.maze_controller import SOLVE_THRESHOLD, grid_distances
 from stp.tasks import get_task
 
 UMAZE = MAZE_LAYOUTS["umaze"]
@@ -134,22 +135,22 @@ def test_missing_generated_data_names_path_and_command(tmp_path: Path) -> None:
     task = get_task("maze2d-umaze")
     expected = generated_dataset_path(task.name, 400, 3, tmp_path)
     with pytest.raises(DatasetError) as info:
-        load_task_episodes(task, data_dir=tmp_path, num_steps=400, seed=3)
+        load_task_episodes(task, data_dir=tmp_path, num_transitions=400, seed=3)
     message = str(info.value)
     assert "\n" not in message
     assert str(expected) in message
-    assert "stp data generate maze2d-umaze --num-steps 400 --seed 3" in message
+    assert "stp data generate maze2d-umaze --num-transitions 400 --seed 3" in message
     assert not expected.exists()
 
 
 def test_generate_dataset_then_load(tmp_path: Path) -> None:
     task = get_task("maze2d-umaze")
-    path = generate_dataset(task, num_steps=400, seed=3, root=tmp_path, progress=False)
+    path = generate_dataset(task, num_transitions=400, seed=3, data_dir=tmp_path, progress=False)
     assert path == generated_dataset_path(task.name, 400, 3, tmp_path)
     assert sorted(p.name for p in tmp_path.iterdir()) == [path.name]  # no temp file left
 
-    episodes = load_task_episodes(task, data_dir=tmp_path, num_steps=400, seed=3)
-    assert episodes.num_steps == 400 and episodes.obs_dim == 4 and episodes.action_dim == 2
+    episodes = load_task_episodes(task, data_dir=tmp_path, num_transitions=400, seed=3)
+    assert episodes.num_transitions == 400 and episodes.obs_dim == 4 and episodes.action_dim == 2
     assert episodes.source == str(path)
     direct = generate_maze2d(UMAZE, 400, 3, task.episode_length, progress=False)
     np.testing.assert_array_equal(episodes.observations, direct["observations"])
@@ -164,8 +165,11 @@ def test_generate_dataset_then_load(tmp_path: Path) -> None:
 
 def test_generate_if_missing(tmp_path: Path) -> None:
     task = get_task("maze2d-umaze")
-    episodes = load_task_episodes(
-        task, data_dir=tmp_path, num_steps=300, seed=4, generate_if_missing=True, progress=False
-    )
-    assert episodes.num_steps == 300
-    assert generated_dataset_path(task.name, 300, 4, tmp_path).is_file()
+    path = generate_if_missing(task, 300, seed=4, data_dir=tmp_path, progress=False)
+    assert path == generated_dataset_path(task.name, 300, 4, tmp_path) and path.is_file()
+    episodes = load_task_episodes(task, data_dir=tmp_path, num_transitions=300, seed=4)
+    assert episodes.num_transitions == 300
+    # A second call finds the file and leaves it as it is.
+    stamp = path.stat().st_mtime_ns
+    assert generate_if_missing(task, 300, seed=4, data_dir=tmp_path) == path
+    assert path.stat().st_mtime_ns == stamp

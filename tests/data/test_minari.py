@@ -234,7 +234,7 @@ def test_other_dict_observations_concatenate_sorted_keys(root):
 
 def test_uses_environment_root(root, monkeypatch):
     monkeypatch.setenv("MINARI_DATASETS_PATH", str(root))
-    assert load_minari(NESTED_ID).num_steps == 10
+    assert load_minari(NESTED_ID).num_transitions == 10
 
 
 def test_metadata(root):

@@ -39,7 +39,6 @@ def episodes() -> Episodes:
 def test_from_flat_boundaries(episodes: Episodes) -> None:
     np.testing.assert_array_equal(episodes.starts, [0, 4, 10])
     np.testing.assert_array_equal(episodes.lengths, LENGTHS)
-    np.testing.assert_array_equal(episodes.episode_ids, EPISODE)
 
 
 def test_window_indices_pad_with_last_state(episodes: Episodes) -> None:
@@ -129,7 +128,6 @@ def test_return_scaler_maps_min_max(episodes: Episodes) -> None:
     ds = WindowDataset(episodes, horizon=3, stride=2, discount=0.5, absorbing_end=True)
     assert ds.return_scaler.low == pytest.approx(RTG_ABSORBING.min())
     assert ds.return_scaler.high == pytest.approx(RTG_ABSORBING.max())
-    np.testing.assert_allclose(ds.raw_returns, RTG_ABSORBING)
     scaled = ds.return_scaler.scale(torch.tensor([RTG_ABSORBING.min(), RTG_ABSORBING.max()]))
     np.testing.assert_allclose(scaled.numpy(), [-1.0, 1.0], atol=1e-7)
     scaler = ReturnScaler(2.0, 6.0)
@@ -151,18 +149,18 @@ def test_sample_shapes_and_consistency(episodes: Episodes) -> None:
     ds = WindowDataset(episodes, horizon=horizon, stride=stride, discount=0.5, absorbing_end=True)
     assert len(ds) == N
     b = ds.sample(batch, torch.Generator().manual_seed(0))
-    assert b.plans.shape == (batch, horizon, 2)
+    assert b.windows.shape == (batch, horizon, 2)
     assert b.returns.shape == (batch,)
     assert b.id_states.shape == (batch, 2)
     assert b.id_next_states.shape == (batch, 2)
     assert b.id_actions.shape == (batch, 3)
-    for t in (b.plans, b.returns, b.id_states, b.id_next_states, b.id_actions):
+    for t in (b.windows, b.returns, b.id_states, b.id_next_states, b.id_actions):
         assert t.dtype == torch.float32
     assert b.returns.min() >= -1 - 1e-6 and b.returns.max() <= 1 + 1e-6
 
     raw = episodes.observations
     # Plans are windows of the normalised states, starting anywhere.
-    plan_rows = _rows(ds, b.plans, raw)
+    plan_rows = _rows(ds, b.windows, raw)
     np.testing.assert_array_equal(plan_rows, ds.window_indices(torch.from_numpy(plan_rows[:, 0])))
     expected_returns = ds.return_scaler.scale(torch.from_numpy(RTG_ABSORBING[plan_rows[:, 0]]))
     np.testing.assert_allclose(b.returns.numpy(), expected_returns.numpy(), atol=1e-6)
@@ -183,9 +181,9 @@ def test_sample_repeatable_with_generator(episodes: Episodes) -> None:
     a = ds.sample(32, torch.Generator().manual_seed(7))
     b = ds.sample(32, torch.Generator().manual_seed(7))
     c = ds.sample(32, torch.Generator().manual_seed(8))
-    for name in ("plans", "returns", "id_states", "id_next_states", "id_actions"):
+    for name in ("windows", "returns", "id_states", "id_next_states", "id_actions"):
         assert torch.equal(getattr(a, name), getattr(b, name)), name
-    assert not torch.equal(a.plans, c.plans)
+    assert not torch.equal(a.windows, c.windows)
 
 
 def test_stride_that_fits_no_episode(episodes: Episodes) -> None:
@@ -235,5 +233,5 @@ def test_dataset_uses_given_normalizer_and_scaler(episodes: Episodes) -> None:
     ds = WindowDataset(episodes, 3, 2, 0.5, normalizer=norm, return_scaler=scaler)
     assert ds.normalizer is norm and ds.return_scaler is scaler
     b = ds.sample(8, torch.Generator().manual_seed(0))
-    rows = _rows(ds, b.plans[:, 0], episodes.observations)
-    np.testing.assert_allclose(b.plans[:, 0].numpy(), episodes.observations[rows] / 2.0)
+    rows = _rows(ds, b.windows[:, 0], episodes.observations)
+    np.testing.assert_allclose(b.windows[:, 0].numpy(), episodes.observations[rows] / 2.0)

@@ -6,12 +6,12 @@ import torch
 from torch import nn
 
 import stp.planning.planner as planner_module
-from stp.data.windows import Normalizer, ReturnScaler
+from stp.data.windows import Normalizer
 from stp.models.networks import STPNetworks
 from stp.planning.planner import PlannerConfig, STPPlanner, shift_one_step
 from stp.planning.sampler import sample_plans, warm_start
 from stp.tasks import get_task
-from stp.training.config import ModelConfig, TrainConfig
+from stp.training.config import ModelConfig
 from stp.training.run_dir import TrainedRun
 
 OBS, ACT, HORIZON = 4, 2, 4
@@ -68,13 +68,13 @@ def make_run(seed: int = 0) -> TrainedRun:
     networks = STPNetworks(OBS, ACT, HORIZON, model, relative_xy=True).eval()
     return TrainedRun(
         task=get_task("maze2d-umaze"),
-        config=TrainConfig(model=model),
         networks=networks,
         normalizer=Normalizer(np.zeros(OBS, np.float32), np.ones(OBS, np.float32)),
-        return_scaler=ReturnScaler(-1.0, 1.0),
         horizon=HORIZON,
         stride=15,
         step=0,
+        step_conditioned=True,
+        min_trained_step=2 / 128,
     )
 
 
@@ -266,7 +266,7 @@ def test_shifted_warm_start_moves_the_previous_plan_one_step_on(monkeypatch):
 
 def test_flow_matching_run_samples_without_step_conditioning(monkeypatch):
     _, sampler, run = wall_case_planner(monkeypatch, True)
-    run.config.objective.lambda_sc = 0.0
+    run.step_conditioned = False
     fm_planner = STPPlanner(run, PlannerConfig(candidates=2), -np.ones(ACT), np.ones(ACT))
     fm_planner.act(np.repeat(START, 2, axis=0))
     assert sampler.calls[-1]["condition_on_step"] is False

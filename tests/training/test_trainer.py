@@ -20,7 +20,7 @@ from stp.training import trainer
 from stp.training.checkpoint import CheckpointError, load_checkpoint
 from stp.training.config import TrainConfig, config_to_dict
 from stp.training.run_dir import RunPaths, load_run, read_config
-from stp.training.trainer import TrainingDiverged, train
+from stp.training.trainer import TrainingDiverged, resume_training, train
 
 
 def read_log(run_dir: Path) -> list[dict[str, str]]:
@@ -28,12 +28,14 @@ def read_log(run_dir: Path) -> list[dict[str, str]]:
         return list(csv.DictReader(f))
 
 
-def test_run_directory_holds_config_statistics_checkpoints_and_logs(tiny_config: TrainConfig):
+def test_run_directory_holds_config_checkpoints_and_logs(tiny_config: TrainConfig):
     run_dir = train(tiny_config, progress=False)
     paths = RunPaths(run_dir)
     assert read_config(run_dir).steps == 30
-    stats = json.loads(paths.statistics.read_text())
-    assert len(stats["normalizer"]["mean"]) == 4
+    meta = load_checkpoint(paths.last)["meta"]
+    # What planning needs from the objective is recorded, so it never reads training config.
+    assert meta["step_conditioned"] is True and meta["min_trained_step"] == 2 / 128
+    assert len(load_checkpoint(paths.last)["normalizer"]["mean"]) == 4
     assert paths.last.is_file() and paths.periodic(10).is_file() and paths.periodic(30).is_file()
     assert [int(r["step"]) for r in read_log(run_dir)] == [5, 10, 15, 20, 25, 30]
     assert any(paths.tensorboard.iterdir())
@@ -82,7 +84,7 @@ def test_resume_after_kill_matches_an_uninterrupted_run(tiny_config: TrainConfig
     interrupted_at = load_checkpoint(last)["meta"]["step"]
     assert interrupted_at < 400
     assert not list(last.parent.glob(".*.tmp"))  # no half-written checkpoint survives
-    train(resume=killed, progress=False)
+    resume_training(killed, progress=False)
     ref_rows = {r["step"]: r for r in read_log(reference)}
     resumed_rows = {r["step"]: r for r in read_log(killed)}
     assert resumed_rows["400"]
@@ -103,11 +105,11 @@ def test_checkpoint_of_another_task_or_shape_is_refused(tiny_config: TrainConfig
     payload["meta"]["horizon"] = 99
     torch.save(payload, paths.last)
     with pytest.raises(CheckpointError, match=r"last\.pt.*H=99"):
-        train(resume=run_dir, progress=False)
+        resume_training(run_dir, progress=False)
     payload["meta"]["task"] = "maze2d-large"
     torch.save(payload, paths.last)
     with pytest.raises(CheckpointError, match=r"last\.pt.*maze2d-large"):
-        train(resume=run_dir, progress=False)
+        resume_training(run_dir, progress=False)
 
 
 def test_resume_on_changed_data_is_refused(tiny_config: TrainConfig, tmp_path: Path):
@@ -117,13 +119,13 @@ def test_resume_on_changed_data_is_refused(tiny_config: TrainConfig, tmp_path: P
         tiny_config, data=dataclasses.replace(tiny_config.data, data_dir=data_dir)
     )
     run_dir = train(config, progress=False)
-    train(resume=run_dir, steps=40, progress=False)  # same data: resumes
+    resume_training(run_dir, steps=40, progress=False)  # same data: resumes
     (data_file,) = data_dir.glob("maze2d-umaze-*.hdf5")
     with h5py.File(data_file, "r+") as f:
         f["rewards"][0] = 1.0 - f["rewards"][0]
     before = RunPaths(run_dir).last.read_bytes()
     with pytest.raises(CheckpointError, match=r"last\.pt.*trained on other data"):
-        train(resume=run_dir, steps=50, progress=False)
+        resume_training(run_dir, steps=50, progress=False)
     assert RunPaths(run_dir).last.read_bytes() == before
 
 
@@ -148,7 +150,7 @@ def test_nan_loss_stops_training_and_keeps_the_last_good_checkpoint(
 
 def test_resume_with_more_steps_extends_a_finished_run(tiny_config: TrainConfig):
     run_dir = train(dataclasses.replace(tiny_config, steps=20), progress=False)
-    train(resume=run_dir, steps=30, progress=False)
+    resume_training(run_dir, steps=30, progress=False)
     assert read_config(run_dir).steps == 30 and load_run(run_dir).step == 30
     assert [int(r["step"]) for r in read_log(run_dir)] == [5, 10, 15, 20, 25, 30]
     # Same result as training 30 steps at once.
@@ -161,15 +163,36 @@ def test_resume_with_more_steps_extends_a_finished_run(tiny_config: TrainConfig)
     ):
         torch.testing.assert_close(a, b, rtol=1e-4, atol=1e-5, msg=name)
     with pytest.raises(ValueError, match="already at step 30; --steps must be at least that"):
-        train(resume=run_dir, steps=10, progress=False)
+        resume_training(run_dir, steps=10, progress=False)
     assert read_config(run_dir).steps == 30  # the refused call changed nothing
 
 
 def test_steps_default_to_the_tasks_when_not_given(tiny_config: TrainConfig):
-    from stp.training.trainer import resolve_config
+    from stp.training.config import resolve_config
 
     config = resolve_config(dataclasses.replace(tiny_config, steps=None))
     assert config.steps == 6000
     hopper = resolve_config(dataclasses.replace(tiny_config, task="hopper-medium", steps=None))
     assert hopper.steps == 24_000
     assert resolve_config(dataclasses.replace(tiny_config, steps=30)).steps == 30
+
+
+def test_a_checkpoint_from_before_the_rename_still_loads(tiny_config: TrainConfig):
+    """stp 0.1 called the shortcut model `planner` and kept no inference facts in meta."""
+    run_dir = train(tiny_config, progress=False)
+    paths = RunPaths(run_dir)
+    payload = torch.load(paths.last, weights_only=False)
+    old = {
+        k.replace("ema_shortcut_model.", "ema_planner.").replace("shortcut_model.", "planner."): v
+        for k, v in payload["networks"].items()
+    }
+    meta = {
+        k: v
+        for k, v in payload["meta"].items()
+        if k not in ("step_conditioned", "min_trained_step")
+    }
+    torch.save({**payload, "networks": old, "meta": meta}, paths.last)
+    run = load_run(run_dir)
+    assert run.step_conditioned is True and run.min_trained_step == 2 / 128
+    reference = payload["networks"]["shortcut_model.final.linear.weight"]
+    torch.testing.assert_close(run.networks.shortcut_model.final.linear.weight, reference)

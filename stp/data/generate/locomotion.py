@@ -27,6 +27,7 @@ from tqdm import tqdm
 
 from stp.atomic import atomic_write
 from stp.data.d4rl import write_d4rl
+from stp.envs.rollout import rollout
 from stp.tasks import TaskSpec
 
 if TYPE_CHECKING:
@@ -41,7 +42,7 @@ class BehaviourConfig:
     # Evaluate the stop rule with the policy's mean action; its sampled actions (used to
     # collect the data) score lower while SAC's entropy is still high.
     eval_deterministic: bool = True
-    max_steps: int = 1_000_000  # SAC environment steps at most (the policy at the end is kept)
+    max_sac_steps: int = 1_000_000  # SAC environment steps at most (the policy at the end is kept)
     eval_every: int = 5_000  # SAC steps between evaluations of the stop rule
     eval_episodes: int = 5  # episodes per evaluation of the stop rule
     learning_starts: int = 10_000  # uniformly random steps before SAC updates (RL Zoo value)
@@ -56,7 +57,7 @@ class BehaviourRecord:
     seed: int
     sac_steps: int  # environment steps SAC took before it stopped
     stop_score: float  # normalised score of the evaluation that stopped it
-    reached_target: bool  # False when `max_steps` ran out first
+    reached_target: bool  # False when `max_sac_steps` ran out first
     evaluations: list[tuple[int, float]] = field(default_factory=list)  # (step, score)
     config: dict[str, Any] = field(default_factory=dict)
 
@@ -66,8 +67,8 @@ def robot_name(task: TaskSpec) -> str:
     return task.name.split("-", 1)[0]
 
 
-def behaviour_policy_path(task: TaskSpec, seed: int, root: Path) -> Path:
-    return root / "behaviour" / f"{robot_name(task)}-sac-seed{seed}.zip"
+def behaviour_policy_path(task: TaskSpec, seed: int, data_dir: Path) -> Path:
+    return data_dir / "behaviour" / f"{robot_name(task)}-sac-seed{seed}.zip"
 
 
 def _write_json(path: Path, record: BehaviourRecord, indent: int | None = None) -> None:
@@ -96,10 +97,9 @@ def evaluate_policy_score(
     model: SAC, task: TaskSpec, episodes: int, seed: int, deterministic: bool = False
 ) -> float:
     """Mean normalised return of `model` over `episodes` episodes, all stepped together."""
-    from stp.evaluation.rollout import rollout
-
     result = rollout(
-        task,
+        task.make_env,
+        task.episode_length,
         lambda _first, _space: _SACPolicy(model, deterministic),
         episodes,
         seed=seed,
@@ -169,13 +169,13 @@ def train_behaviour_policy(
         record = BehaviourRecord(
             **{**saved, "evaluations": [tuple(e) for e in saved["evaluations"]]}
         )
-        record.config = asdict(config)  # the options it continues under (--max-steps may move)
+        record.config = asdict(config)  # the options it continues under (--max-sac-steps may move)
     else:
         model = SAC(
             "MlpPolicy",
             env,
             learning_starts=config.learning_starts,
-            buffer_size=max(config.max_steps, 1),
+            buffer_size=max(config.max_sac_steps, 1),
             seed=seed,
             device="cpu",
             verbose=0,
@@ -183,7 +183,7 @@ def train_behaviour_policy(
         record = BehaviourRecord(task.env_id, seed, 0, float("nan"), False, config=asdict(config))
     start = model.num_timesteps
     bar = tqdm(
-        total=config.max_steps, initial=start, desc=f"SAC {task.env_id}", disable=not progress
+        total=config.max_sac_steps, initial=start, desc=f"SAC {task.env_id}", disable=not progress
     )
 
     def checkpoint() -> None:
@@ -195,7 +195,7 @@ def train_behaviour_policy(
         def _on_step(self) -> bool:
             bar.update(1)
             step = self.num_timesteps
-            if step % config.eval_every != 0 and step < config.max_steps:
+            if step % config.eval_every != 0 and step < config.max_sac_steps:
                 return True
             score = evaluate_policy_score(
                 self.model,
@@ -215,18 +215,18 @@ def train_behaviour_policy(
         def _on_rollout_end(self) -> None:
             # Here (not in _on_step) the step's transition is already in the buffer.
             step = self.num_timesteps
-            if step % config.checkpoint_every == 0 and step < config.max_steps:
+            if step % config.checkpoint_every == 0 and step < config.max_sac_steps:
                 checkpoint()
 
-    if start < config.max_steps and not record.reached_target:
+    if start < config.max_sac_steps and not record.reached_target:
         model.learn(
-            total_timesteps=config.max_steps - start,
+            total_timesteps=config.max_sac_steps - start,
             callback=StopAtTarget(),
             reset_num_timesteps=start == 0,
         )
     bar.close()
     env.close()
-    if not record.evaluations:  # max_steps smaller than one evaluation period
+    if not record.evaluations:  # max_sac_steps smaller than one evaluation period
         record.sac_steps = model.num_timesteps
     replay = replay_buffer_arrays(model)
     write_d4rl(
@@ -256,15 +256,15 @@ def load_behaviour_policy(policy_path: Path) -> SAC:
 def collect_with_policy(
     model: SAC,
     task: TaskSpec,
-    num_steps: int,
+    num_transitions: int,
     seed: int,
     num_envs: int = 8,
     progress: bool = True,
 ) -> dict[str, np.ndarray]:
-    """`num_steps` transitions of `model`'s stochastic policy, whole episodes in a row.
+    """`num_transitions` transitions of `model`'s stochastic policy, whole episodes in a row.
 
     `num_envs` environments step together so the policy runs on batches; each episode
-    is kept contiguous. The last episodes are cut to fit `num_steps` and marked as
+    is kept contiguous. The last episodes are cut to fit `num_transitions` and marked as
     timeouts.
     """
     torch.manual_seed(seed)
@@ -275,8 +275,8 @@ def collect_with_policy(
     obs = np.stack([env.reset(seed=int(rng.integers(2**31)))[0] for env in envs])
     finished: list[tuple[dict[str, list], bool, bool]] = []  # (steps, terminal, timeout)
     done_steps = 0
-    bar = tqdm(total=num_steps, desc=f"collect {task.name}", disable=not progress)
-    while done_steps + sum(len(c["rewards"]) for c in current) < num_steps:
+    bar = tqdm(total=num_transitions, desc=f"collect {task.name}", disable=not progress)
+    while done_steps + sum(len(c["rewards"]) for c in current) < num_transitions:
         actions, _ = model.predict(obs, deterministic=False)
         for i, env in enumerate(envs):
             data = env.unwrapped.data  # type: ignore[attr-defined]
@@ -307,7 +307,7 @@ def collect_with_policy(
         ends[-1] = True
         arrays["terminals"].append(ends & terminal)
         arrays["timeouts"].append(ends & timeout)
-    out = {k: np.concatenate(v)[:num_steps] for k, v in arrays.items()}
+    out = {k: np.concatenate(v)[:num_transitions] for k, v in arrays.items()}
     out["rewards"] = out["rewards"].reshape(-1)
     out["timeouts"][-1] = not out["terminals"][-1]  # a cut last episode still ends here
     for key in ("qpos", "qvel"):

@@ -8,7 +8,7 @@ import gymnasium as gym
 import numpy as np
 
 from stp.envs.maze import D4RL_GOAL_RADIUS, MAZE_LAYOUTS
-from stp.evaluation.rollout import rollout
+from stp.envs.rollout import rollout
 from stp.tasks import TaskSpec, get_task
 
 MAZE = get_task("maze2d-umaze")
@@ -67,7 +67,16 @@ class Factory:
 
 def _run(task: TaskSpec, rule: str, episodes: int, parallel: int, seed: int = 0, **kw):
     factory = Factory(rule)
-    result = rollout(task, factory, episodes, seed=seed, parallel=parallel, progress=False, **kw)
+    result = rollout(
+        task.make_env,
+        task.episode_length,
+        factory,
+        episodes,
+        seed=seed,
+        parallel=parallel,
+        progress=False,
+        **kw,
+    )
     return result, factory
 
 

@@ -2,7 +2,8 @@
 
 Any object with `act(observations (N, obs_dim)) -> step` (where `step.actions` is
 (N, act_dim)) can be rolled out: the STP planner, or a baseline policy, so that every
-method is scored by the same loop and the same episode seeds.
+method is scored by the same loop and the same episode seeds. The loop takes an
+environment factory, not a task, so data generators can use it as well as evaluation.
 """
 
 from __future__ import annotations
@@ -16,8 +17,6 @@ import gymnasium as gym
 import numpy as np
 from tqdm import tqdm
 
-from stp.tasks import TaskSpec
-
 
 class BatchedPolicy(Protocol):
     def act(self, observations: np.ndarray) -> Any: ...
@@ -25,46 +24,54 @@ class BatchedPolicy(Protocol):
 
 # (index of the first episode of the batch, action space) -> a fresh policy for the batch
 PolicyFactory = Callable[[int, gym.spaces.Box], BatchedPolicy]
+EnvFactory = Callable[[], gym.Env]  # a fresh environment, truncated at the episode length
 
 
 @dataclass
 class RolloutResult:
-    returns: np.ndarray  # (episodes,) plain sum of rewards
+    rewards: np.ndarray  # (episodes, T) reward of every step (0 after a termination)
     successes: np.ndarray  # (episodes,) bool: the env reported info["success"] at some step
     paths: np.ndarray  # (episodes, T + 1, obs_dim) visited states
     recorded: dict[int, Any] = field(default_factory=dict)  # step -> first batch's policy output
     policy_seconds: float = 0.0  # wall time spent in the policy
     policy_calls: int = 0  # policy calls (one per environment step per batch)
 
+    @property
+    def returns(self) -> np.ndarray:
+        """(episodes,) the plain sum of rewards of each episode."""
+        return self.rewards.sum(axis=1)
+
 
 def rollout(
-    task: TaskSpec,
+    make_env: EnvFactory,
+    episode_length: int,
     make_policy: PolicyFactory,
     episodes: int,
     seed: int = 0,
     parallel: int = 50,
     record_steps: tuple[int, ...] = (),
     progress: bool = True,
+    desc: str = "evaluate",
 ) -> RolloutResult:
     """Run `episodes` episodes, `parallel` at a time; episode i is reset with seed + i."""
-    returns = np.zeros(episodes)
+    rewards = np.zeros((episodes, episode_length))
     successes = np.zeros(episodes, dtype=bool)
     paths: list[np.ndarray] = []
     recorded: dict[int, Any] = {}
     seconds, calls = 0.0, 0
     bar = tqdm(
-        total=episodes * task.episode_length,
-        desc=f"evaluate {task.name}",
+        total=episodes * episode_length,
+        desc=desc,
         disable=not progress,
         unit="step",
     )
     for first in range(0, episodes, parallel):
         ids = list(range(first, min(first + parallel, episodes)))
-        envs: list[Any] = [task.make_env() for _ in ids]
+        envs: list[Any] = [make_env() for _ in ids]
         policy = make_policy(first, envs[0].action_space)
         obs = np.stack([env.reset(seed=seed + i)[0] for env, i in zip(envs, ids, strict=True)])
         path = [obs]
-        for step in range(task.episode_length):
+        for step in range(episode_length):
             tick = time.perf_counter()
             decision = policy.act(obs)
             seconds += time.perf_counter() - tick
@@ -74,7 +81,7 @@ def rollout(
             next_obs = []
             for j, env in enumerate(envs):
                 o, reward, terminated, _, info = env.step(decision.actions[j])
-                returns[ids[j]] += reward
+                rewards[ids[j], step] = reward
                 successes[ids[j]] |= bool(info.get("success", False))
                 next_obs.append(o)
                 # Every env has the same time limit; a terminated one (e.g. a fallen
@@ -86,7 +93,7 @@ def rollout(
             bar.update(len(ids))
             if all(isinstance(env, _Finished) for env in envs):
                 # All fell: nothing more to earn. Hold the last states to the time limit.
-                remaining = task.episode_length - step - 1
+                remaining = episode_length - step - 1
                 path.extend([obs] * remaining)
                 bar.update(len(ids) * remaining)
                 break
@@ -94,7 +101,7 @@ def rollout(
             env.close()
         paths.append(np.stack(path, axis=1))
     bar.close()
-    return RolloutResult(returns, successes, np.concatenate(paths), recorded, seconds, calls)
+    return RolloutResult(rewards, successes, np.concatenate(paths), recorded, seconds, calls)
 
 
 class _Finished:
