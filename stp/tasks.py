@@ -32,11 +32,13 @@ class TaskSpec:
     collector: str | None  # how `stp data generate` collects its data: "waypoints", "sac", None
     maze: str | None = None  # maze layout name ("umaze", "medium", "large") for mazes
     discount: float = 0.99  # gamma of the critic's return-to-go target
+    reward_shift: float = 0.0  # added to every reward in the critic target (mazes: -1)
     absorbing_end: bool = False  # critic treats an episode's last state as absorbing (mazes)
     terminal_penalty: float = 0.0  # added to a terminal step's reward in the critic target
     relative_xy: bool = False  # inverse dynamics ignores the absolute position (mazes)
     reports_success: bool = True  # the env sets info["success"]; False prints success n/a
     train_steps: int = 6000  # gradient steps when --steps is not given (cpu preset)
+    velocity_dims: tuple[int, ...] = ()  # observation dims zeroed where a plan rests (mazes)
     env_kwargs: dict = field(default_factory=dict)  # extra gym.make arguments
 
     def normalize_score(self, episode_return: float) -> float:
@@ -102,8 +104,13 @@ def _build_registry() -> dict[str, TaskSpec]:
                 minari_id=f"D4RL/pointmaze/{maze}-v2",
                 collector="waypoints",
                 maze=maze,
+                # Diffusion Veteran's maze target: reward - 1, gamma = 1 (minus the steps
+                # to the goal), on goal-directed paths (data/maze_paths.py).
+                discount=1.0,
+                reward_shift=-1.0,
                 absorbing_end=True,
                 relative_xy=True,
+                velocity_dims=(2, 3),
             )
         )
     for size, gym_size in (("medium", "Medium"), ("large", "Large")):

@@ -192,17 +192,44 @@ def load_task_episodes(
     data_dir: Path | None = None,
     num_transitions: int | None = None,
     seed: int = 0,
+    maze_paths: str = "goal",
 ) -> Episodes:
     """The episodes `task` trains on, from `path` if given, else from `source`.
 
     A maze2d file that is not one of ours (no `generator` attribute) is taken to be
-    D4RL's and converted to PointMaze's frame.
+    D4RL's and converted to PointMaze's frame. Maze episodes are then cut into
+    goal-directed paths (`maze_paths="goal"`, see data/maze_paths.py) or kept as the
+    controller's arrival-to-arrival episodes (`"arrivals"`).
     """
+    episodes, continuous = _load_episodes(task, source, path, data_dir, num_transitions, seed)
+    if task.domain != "maze2d" or maze_paths == "arrivals":
+        return episodes
+    if maze_paths != "goal":
+        raise DatasetError(f"unknown maze_paths {maze_paths!r}; use goal or arrivals")
+    from stp.data.maze_paths import goal_directed_paths
+    from stp.envs.maze import D4RL_GOAL_RADIUS, MAZE_LAYOUTS
+
+    goal = MAZE_LAYOUTS[task.maze or ""].goal_xy
+    # A path longer than an evaluation episode cannot show how to reach the goal in one.
+    return goal_directed_paths(
+        episodes, goal, D4RL_GOAL_RADIUS, task.episode_length, continuous=continuous
+    )
+
+
+def _load_episodes(
+    task: TaskSpec,
+    source: str,
+    path: Path | None,
+    data_dir: Path | None,
+    num_transitions: int | None,
+    seed: int,
+) -> tuple[Episodes, bool]:
+    """The file's episodes, and whether they form one stream (D4RL-style maze files)."""
     if path is not None:
         episodes = load_d4rl(path)
         if task.domain == "maze2d" and "generator" not in read_d4rl_attrs(path):
             episodes = _to_pointmaze_task(task, episodes, from_d4rl_frame=True)
-        return episodes
+        return episodes, True
     if source == "generated":
         n = num_transitions if num_transitions is not None else default_num_transitions(task)
         file = generated_dataset_path(task.name, n, seed, data_dir)
@@ -213,12 +240,12 @@ def load_task_episodes(
                 + f" --seed {seed}"
                 + (f" --data-dir {data_dir}`" if data_dir is not None else "`")
             )
-        return load_d4rl(file)
+        return load_d4rl(file), True
     if source == "d4rl":
         episodes = load_d4rl(d4rl_dataset_path(task.d4rl_name))
         if task.domain == "maze2d":
             episodes = _to_pointmaze_task(task, episodes, from_d4rl_frame=True)
-        return episodes
+        return episodes, True
     if source == "minari":
         from stp.data.minari import load_minari
 
@@ -227,5 +254,5 @@ def load_task_episodes(
         episodes = load_minari(task.minari_id)
         if task.domain == "maze2d":
             episodes = _to_pointmaze_task(task, episodes, from_d4rl_frame=False)
-        return episodes
+        return episodes, False
     raise DatasetError(f"unknown data source {source!r}; use generated, d4rl or minari")

@@ -75,14 +75,17 @@ def returns_to_go(
     discount: float,
     absorbing_end: bool = False,
     terminal_penalty: float = 0.0,
+    reward_shift: float = 0.0,
 ) -> np.ndarray:
     """(N,) R_k = sum_h gamma^h r_{k+h} to the episode's end (plus the absorbing tail).
 
     `terminal_penalty` is added to the reward of every terminal step (a fallen robot),
     so the critic ranks plans that lead to a fall below those that do not.
+    `reward_shift` is added to every reward: Diffusion Veteran's maze target is
+    reward - 1 with gamma = 1, minus the steps still to go, linear in the distance.
     """
     rtg = np.zeros(episodes.num_transitions, dtype=np.float64)
-    rewards = episodes.rewards.astype(np.float64)
+    rewards = episodes.rewards.astype(np.float64) + reward_shift
     rewards[episodes.terminals] += terminal_penalty
     for start, length in zip(episodes.starts, episodes.lengths, strict=False):
         end = start + length
@@ -121,7 +124,11 @@ class WindowDataset:
         normalizer: Normalizer | None = None,
         return_scaler: ReturnScaler | None = None,
         terminal_penalty: float = 0.0,
+        reward_shift: float = 0.0,
+        rest_dims: tuple[int, ...] = (),
     ):
+        """`rest_dims` (e.g. a maze's velocity dims) are zeroed in the padding tokens past an
+        episode's end, so a plan that reaches the end holds its last position at rest."""
         if horizon < 2 or stride < 1:
             raise ValueError(f"need horizon H >= 2 and stride M >= 1, got H={horizon} M={stride}")
         longest = int(episodes.lengths.max())
@@ -135,24 +142,37 @@ class WindowDataset:
         self.obs_dim = episodes.obs_dim
         self.action_dim = episodes.action_dim
         self.normalizer = normalizer or Normalizer.fit(episodes.observations)
-        rtg = returns_to_go(episodes, discount, absorbing_end, terminal_penalty)
+        rtg = returns_to_go(episodes, discount, absorbing_end, terminal_penalty, reward_shift)
         self.return_scaler = return_scaler or ReturnScaler(float(rtg.min()), float(rtg.max()))
+        n = episodes.num_transitions
+        ends = episodes.starts + episodes.lengths - 1
+        last = np.repeat(ends, episodes.lengths)
+        states, pad = episodes.observations, last
+        if rest_dims:
+            # One extra row per episode: its last state at rest, used only as padding.
+            rest = episodes.observations[ends].copy()
+            rest[:, list(rest_dims)] = 0.0
+            states = np.concatenate([states, rest])
+            pad = n + np.repeat(np.arange(episodes.num_episodes), episodes.lengths)
         # Tensors gathered from at every batch.
-        self._states = self.normalizer.normalize(torch.from_numpy(episodes.observations))
+        self._num_steps = n
+        self._states = self.normalizer.normalize(torch.from_numpy(states))
         self._actions = torch.from_numpy(episodes.actions)
         self._returns = self.return_scaler.scale(torch.from_numpy(rtg)).float()
-        last = np.repeat(episodes.starts + episodes.lengths - 1, episodes.lengths)
         self._episode_last = torch.from_numpy(last)  # (N,) last index of each step's episode
+        self._pad_index = torch.from_numpy(pad)  # (N,) row that pads windows past the end
         self._offsets = torch.arange(horizon) * stride  # (H,)
         # Inverse dynamics needs s_{k+M} inside k's episode.
         self._id_steps = torch.from_numpy(np.flatnonzero(np.arange(len(last)) + stride <= last))
 
     def __len__(self) -> int:
-        return len(self._states)
+        return self._num_steps
 
     def window_indices(self, starts: torch.Tensor) -> torch.Tensor:
-        """(B,) window starts -> (B, H) state indices, padded with the episode's last state."""
-        return torch.minimum(starts[:, None] + self._offsets, self._episode_last[starts][:, None])
+        """(B,) window starts -> (B, H) state rows; past the episode's end, its padding row."""
+        index = starts[:, None] + self._offsets
+        past = index > self._episode_last[starts][:, None]
+        return torch.where(past, self._pad_index[starts][:, None], index)
 
     def sample(self, batch_size: int, generator: torch.Generator) -> WindowBatch:
         starts = torch.randint(len(self), (batch_size,), generator=generator)

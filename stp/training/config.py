@@ -19,13 +19,15 @@ from stp.tasks import get_task
 class DataConfig:
     source: Literal["generated", "d4rl", "minari"] = "generated"  # where the episodes come from
     path: Path | None = None  # explicit dataset file (D4RL layout); overrides `source`
-    data_dir: Path | None = (
-        None  # where generated data lives (default $STP_DATA_DIR or ~/.cache/stp)
-    )
-    num_transitions: int | None = (
-        None  # transitions to generate (default: D4RL's size for the task)
-    )
+    # Where generated data live (default $STP_DATA_DIR or ~/.cache/stp).
+    data_dir: Path | None = None
+    # Transitions to generate (default: D4RL's size for the task).
+    num_transitions: int | None = None
     seed: int = 0  # data-generation seed
+    # Mazes: "goal" cuts paths that end at the evaluation goal and plans that rest there
+    # (data/maze_paths.py); "arrivals" keeps the controller's arrival-to-arrival episodes
+    # with the earlier critic target (gamma 0.99 on the sparse reward).
+    maze_paths: Literal["goal", "arrivals"] = "goal"
 
 
 @dataclass
@@ -41,6 +43,7 @@ class TrainConfig:
     horizon: int | None = None  # H; default: the task's
     stride: int | None = None  # M; default: the task's
     discount: float | None = None  # critic gamma; default: the task's
+    reward_shift: float | None = None  # added to rewards in the critic target; default: task's
     seed: int = 0  # training seed (network init and batch sampling)
     log_every: int = 100  # steps between log rows (CSV and TensorBoard)
     checkpoint_every: int = 1000  # steps between checkpoints (last.pt is always kept)
@@ -96,23 +99,21 @@ def resolve_config(config: TrainConfig) -> TrainConfig:
     The only place these defaults are resolved; everything downstream reads the result.
     """
     task = get_task(config.task)
+    discount, reward_shift = task.discount, task.reward_shift
+    if task.domain == "maze2d" and config.data.maze_paths == "arrivals":
+        discount, reward_shift = 0.99, 0.0  # the sparse-reward target of those episodes
     return dataclasses.replace(
         config,
         steps=config.steps if config.steps is not None else task.train_steps,
         horizon=task.horizon if config.horizon is None else config.horizon,
         stride=task.stride if config.stride is None else config.stride,
-        discount=config.discount if config.discount is not None else task.discount,
+        discount=config.discount if config.discount is not None else discount,
+        reward_shift=config.reward_shift if config.reward_shift is not None else reward_shift,
         model=config.model or model_preset(config.preset, task.domain),
         run_dir=config.run_dir or Path("runs") / f"{config.task}-{config.preset}-seed{config.seed}",
     )
 
 
 def is_resolved(config: TrainConfig) -> bool:
-    return None not in (
-        config.steps,
-        config.horizon,
-        config.stride,
-        config.discount,
-        config.model,
-        config.run_dir,
-    )
+    fields = (config.steps, config.horizon, config.stride, config.discount, config.reward_shift)
+    return None not in (*fields, config.model, config.run_dir)

@@ -77,6 +77,7 @@ def train(config: TrainConfig, resume: bool = False, progress: bool = True) -> P
         data_dir=config.data.data_dir,
         num_transitions=config.data.num_transitions,
         seed=config.data.seed,
+        maze_paths=config.data.maze_paths,
     )
     fingerprint = episodes.fingerprint()
     if payload is not None:
@@ -92,6 +93,8 @@ def train(config: TrainConfig, resume: bool = False, progress: bool = True) -> P
         normalizer=Normalizer.from_state_dict(payload["normalizer"]) if payload else None,
         return_scaler=ReturnScaler.from_state_dict(payload["return_scaler"]) if payload else None,
         terminal_penalty=task.terminal_penalty,
+        reward_shift=config.reward_shift,  # type: ignore[arg-type]
+        rest_dims=task.velocity_dims if config.data.maze_paths == "goal" else (),
     )
 
     # 3. Build: networks, optimiser and the generator, restored when resuming.

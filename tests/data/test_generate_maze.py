@@ -149,7 +149,9 @@ def test_generate_dataset_then_load(tmp_path: Path) -> None:
     assert path == generated_dataset_path(task.name, 400, 3, tmp_path)
     assert sorted(p.name for p in tmp_path.iterdir()) == [path.name]  # no temp file left
 
-    episodes = load_task_episodes(task, data_dir=tmp_path, num_transitions=400, seed=3)
+    episodes = load_task_episodes(
+        task, data_dir=tmp_path, num_transitions=400, seed=3, maze_paths="arrivals"
+    )
     assert episodes.num_transitions == 400 and episodes.obs_dim == 4 and episodes.action_dim == 2
     assert episodes.source == str(path)
     direct = generate_maze2d(UMAZE, 400, 3, task.episode_length, progress=False)
@@ -167,7 +169,9 @@ def test_generate_if_missing(tmp_path: Path) -> None:
     task = get_task("maze2d-umaze")
     path = generate_if_missing(task, 300, seed=4, data_dir=tmp_path, progress=False)
     assert path == generated_dataset_path(task.name, 300, 4, tmp_path) and path.is_file()
-    episodes = load_task_episodes(task, data_dir=tmp_path, num_transitions=300, seed=4)
+    episodes = load_task_episodes(
+        task, data_dir=tmp_path, num_transitions=300, seed=4, maze_paths="arrivals"
+    )
     assert episodes.num_transitions == 300
     # A second call finds the file and leaves it as it is.
     stamp = path.stat().st_mtime_ns

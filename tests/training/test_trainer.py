@@ -122,7 +122,7 @@ def test_resume_on_changed_data_is_refused(tiny_config: TrainConfig, tmp_path: P
     resume_training(run_dir, steps=40, progress=False)  # same data: resumes
     (data_file,) = data_dir.glob("maze2d-umaze-*.hdf5")
     with h5py.File(data_file, "r+") as f:
-        f["rewards"][0] = 1.0 - f["rewards"][0]
+        f["rewards"][:] = 1.0 - f["rewards"][:]  # every step, so the trained paths too
     before = RunPaths(run_dir).last.read_bytes()
     with pytest.raises(CheckpointError, match=r"last\.pt.*trained on other data"):
         resume_training(run_dir, steps=50, progress=False)

@@ -1,0 +1,91 @@
+"""Goal-directed maze paths: where they end, how long they are, and plans that rest."""
+
+from __future__ import annotations
+
+import numpy as np
+import pytest
+import torch
+
+from stp.data.episodes import DatasetError, Episodes
+from stp.data.maze_paths import goal_directed_paths, goal_passes
+from stp.data.windows import WindowDataset, returns_to_go
+
+GOAL = np.array([0.0, 0.0])
+
+
+def stream(x: np.ndarray, episode_ends: list[int] | None = None) -> Episodes:
+    """A point moving along x at y = 0 (velocity 1), rewarded within 0.5 of the origin."""
+    n = len(x)
+    observations = np.stack([x, np.zeros(n), np.ones(n), np.zeros(n)], axis=1)
+    ends = np.zeros(n, dtype=bool)
+    ends[episode_ends or []] = True
+    return Episodes.from_flat(
+        observations=observations,
+        actions=np.zeros((n, 2)),
+        rewards=(np.abs(x) <= 0.5).astype(np.float32),
+        terminals=np.zeros(n, dtype=bool),
+        episode_ends=ends,
+    )
+
+
+def test_goal_passes_finds_each_run_inside_the_radius() -> None:
+    distance = np.array([2.0, 0.4, 0.1, 0.6, 3.0, 0.2, 0.3])
+    assert goal_passes(distance, 0.5) == [(1, 2), (5, 6)]
+    assert goal_passes(np.array([1.0, 2.0]), 0.5) == []
+
+
+def test_paths_end_at_the_closest_approach_of_each_pass() -> None:
+    # Two passes through the goal: x = -3 .. 3 then back 3 .. -3, steps of 0.25.
+    x = np.concatenate([np.arange(-3, 3.01, 0.25), np.arange(3, -3.01, -0.25)])
+    paths = goal_directed_paths(stream(x), GOAL, 0.5, max_path_length=1000, continuous=True)
+    assert paths.num_episodes == 2
+    last = paths.starts + paths.lengths - 1
+    np.testing.assert_allclose(paths.observations[last, 0], [0.0, 0.0])
+    # The first path starts at the stream's start, the second right after the first's end.
+    assert paths.starts[0] == 0 and paths.lengths[0] == 13
+    np.testing.assert_allclose(paths.observations[13, 0], 0.25)
+    # Real states are never edited: the velocity at the end is still the data's.
+    np.testing.assert_allclose(paths.observations[last, 2], 1.0)
+    assert not paths.terminals.any()
+
+
+def test_paths_keep_at_most_max_path_length_steps_before_the_goal() -> None:
+    x = np.arange(-10, 0.01, 0.25)
+    paths = goal_directed_paths(stream(x), GOAL, 0.5, max_path_length=5, continuous=True)
+    assert paths.lengths.tolist() == [5]
+    np.testing.assert_allclose(paths.observations[:, 0], [-1.0, -0.75, -0.5, -0.25, 0.0])
+
+
+def test_separate_episodes_are_cut_on_their_own_unless_continuous() -> None:
+    # Episode 0 wanders away from the goal, episode 1 reaches it.
+    x = np.concatenate([np.arange(1, 3.01, 0.5), np.arange(-2, 0.01, 0.5)])
+    episodes = stream(x, episode_ends=[4])
+    alone = goal_directed_paths(episodes, GOAL, 0.5, 1000, continuous=False)
+    assert alone.lengths.tolist() == [5]  # episode 1 only
+    joined = goal_directed_paths(episodes, GOAL, 0.5, 1000, continuous=True)
+    assert joined.lengths.tolist() == [10]  # the stream from its start
+
+
+def test_a_file_that_never_reaches_the_goal_is_refused() -> None:
+    with pytest.raises(DatasetError, match=r"no step comes within 0\.5.*maze-paths arrivals"):
+        goal_directed_paths(stream(np.arange(2, 5.0, 0.5)), GOAL, 0.5, 100, continuous=True)
+
+
+def test_windows_past_the_end_rest_at_the_last_position() -> None:
+    x = np.arange(-3, 0.01, 0.5)  # 7 steps, ending on the goal with velocity 1
+    episodes = stream(x, episode_ends=[6])
+    ds = WindowDataset(episodes, horizon=4, stride=2, discount=1.0, rest_dims=(2, 3))
+    raw = ds.normalizer.unnormalize(ds._states[ds.window_indices(torch.tensor([4]))])[0]
+    # Steps 4, 6 are real; the two tokens past the end hold x = 0 at rest.
+    np.testing.assert_allclose(raw[:, 0].numpy(), [-1.0, 0.0, 0.0, 0.0], atol=1e-6)
+    np.testing.assert_allclose(raw[:, 2].numpy(), [1.0, 1.0, 0.0, 0.0], atol=1e-6)
+    assert len(ds) == 7  # padding rows are never drawn as window starts
+    plain = WindowDataset(episodes, horizon=4, stride=2, discount=1.0)
+    raw_plain = plain.normalizer.unnormalize(plain._states[plain.window_indices(torch.tensor([4]))])
+    np.testing.assert_allclose(raw_plain[0, :, 2].numpy(), [1.0, 1.0, 1.0, 1.0], atol=1e-6)
+
+
+def test_shifted_reward_with_gamma_one_counts_the_steps_to_the_goal() -> None:
+    x = np.arange(-3, 0.01, 0.5)  # rewarded on the last two steps (|x| <= 0.5)
+    rtg = returns_to_go(stream(x), discount=1.0, absorbing_end=True, reward_shift=-1.0)
+    np.testing.assert_allclose(rtg, [-5, -4, -3, -2, -1, 0, 0])
