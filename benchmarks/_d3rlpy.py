@@ -82,7 +82,7 @@ def evaluate_baseline(
         progress=False,
     )
     return BaselineResult(
-        summarize(task, result.returns, result.successes),
+        summarize(task, result.rewards, result.successes),
         json.loads((out / "train_seconds.json").read_text())["seconds"],
         result.policy_seconds / max(result.policy_calls, 1) / parallel,
     )

@@ -22,7 +22,9 @@ def test_train_then_evaluate_is_reproducible(tiny_config: TrainConfig):
     saved = json.loads(out.read_text())
     assert out.name == "K3-C4-warm-fea5-n3-seed0.json"
     assert saved["episodes"] == 3 and len(saved["returns"]) == 3
-    assert saved["protocol"].startswith("D4RL")
+    assert saved["protocol"].startswith("d4rl") and saved["sticky_protocol"].startswith("sticky")
+    assert saved["sticky_score_mean"] >= saved["score_mean"]  # the lenient protocol
+    assert 0.0 <= saved["no_feasible_candidate_share"] <= 1.0
     assert out.with_suffix(".png").is_file()
     second, _ = evaluate_run(run_dir, planner, episodes=3, parallel=2, progress=False)
     assert first == second

@@ -21,6 +21,12 @@ from gymnasium_robotics.envs.maze.point_maze import PointMazeEnv
 D4RL_GOAL_RADIUS = 0.5
 # D4RL jitters the start position by U(-0.1, 0.1) per axis.
 D4RL_START_NOISE = 0.1
+# The point mass is a sphere of radius 0.1 (gymnasium-robotics assets/point/point.xml).
+AGENT_RADIUS = 0.1
+# Points checked on each straight segment between consecutive plan tokens (M steps apart):
+# a segment covers at most 0.75 (15 steps at the velocity clip), so the gap between
+# checked points stays below the agent's diameter.
+SEGMENT_POINTS = 4
 
 
 @dataclass(frozen=True)
@@ -102,9 +108,43 @@ def goal_reward(layout: MazeLayout, xy: np.ndarray) -> np.ndarray:
     return (distance <= D4RL_GOAL_RADIUS).astype(np.float64)
 
 
-def feasibility_penalty(layout: MazeLayout, xy: np.ndarray) -> np.ndarray:
-    """Psi(x): how many plan states lie inside walls. (..., H, 2) xy -> (...) float."""
-    return layout.in_wall(xy).sum(axis=-1).astype(np.float64)
+def disc_in_wall(layout: MazeLayout, xy: np.ndarray, radius: float) -> np.ndarray:
+    """(..., 2) -> (...) bool: a disc of `radius` around xy overlaps a wall (or leaves the map).
+
+    Checked at the centre and eight points on the disc's edge, which is exact for the
+    unit wall cells of these mazes but for a corner sliver under 0.08 * radius deep.
+    """
+    angles = np.arange(8) * (np.pi / 4)
+    offsets = radius * np.stack([np.cos(angles), np.sin(angles)], axis=-1)  # (8, 2)
+    points = np.concatenate([xy[..., None, :], xy[..., None, :] + offsets], axis=-2)
+    return layout.in_wall(points).any(axis=-1)
+
+
+def plan_path_points(xy: np.ndarray, per_segment: int = SEGMENT_POINTS) -> np.ndarray:
+    """(..., H, 2) plan tokens -> (..., (H - 1) * per_segment, 2) points on the straight
+    segments between them, each segment from just after its start token to its end token."""
+    fractions = np.arange(1, per_segment + 1) / per_segment  # (P,) in (0, 1]
+    start, end = xy[..., :-1, None, :], xy[..., 1:, None, :]  # (..., H-1, 1, 2)
+    points = start + fractions[:, None] * (end - start)  # (..., H-1, P, 2)
+    return points.reshape(*xy.shape[:-2], -1, 2)
+
+
+def feasibility_penalty(layout: MazeLayout, xy: np.ndarray, mode: str = "any") -> np.ndarray:
+    """Psi(x) for plans (..., H, 2) of xy -> (...) float.
+
+    "any" (the paper's rule, "a trajectory that intersects a wall should not be
+    selected"): 1.0 when the agent's disc, moved along the straight segments between the
+    plan's tokens, touches a wall anywhere after the current state; else 0.0. With
+    critic values in [-1, 1] and lambda_fea = 5 no such plan outranks a feasible one,
+    and when none is feasible the critic alone chooses. "count": the number of plan
+    tokens whose centre lies in a wall (the earlier rule, kept for comparison).
+    """
+    if mode == "count":
+        return layout.in_wall(xy).sum(axis=-1).astype(np.float64)
+    if mode != "any":
+        raise ValueError(f"unknown feasibility mode {mode!r}; use any or count")
+    hits = disc_in_wall(layout, plan_path_points(xy), AGENT_RADIUS)
+    return hits.any(axis=-1).astype(np.float64)
 
 
 class Maze2DEnv(gym.Wrapper):

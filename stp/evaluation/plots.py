@@ -9,6 +9,8 @@ import matplotlib
 matplotlib.use("Agg")
 import matplotlib.pyplot as plt
 import numpy as np
+from matplotlib.lines import Line2D
+from matplotlib.patches import Patch
 
 from stp.envs.maze import MazeLayout, feasibility_penalty
 from stp.planning.planner import PlanStep
@@ -33,6 +35,18 @@ def draw_walls(ax: plt.Axes, layout: MazeLayout) -> None:
     ax.set_yticks([])
 
 
+def legend_handles() -> list:
+    """What each colour and mark of `plot_rollouts` means."""
+    return [
+        Line2D([], [], color="black", lw=1.5, label="executed path"),
+        Line2D([], [], color="black", marker="o", lw=0, label="start"),
+        Patch(color="tab:green", alpha=0.3, label="goal (reward within 0.5)"),
+        Line2D([], [], color="tab:blue", lw=0.8, label="feasible candidate plan"),
+        Line2D([], [], color="tab:red", lw=0.8, label="candidate touching a wall"),
+        Line2D([], [], color="tab:orange", lw=2, marker=".", label="selected plan"),
+    ]
+
+
 def plot_rollouts(
     layout: MazeLayout,
     paths: np.ndarray,
@@ -49,7 +63,7 @@ def plot_rollouts(
         draw_walls(ax, layout)
         for _, plan in sorted(recorded.items()):
             candidates = plan.candidates[e, ..., :2]  # (C, H, 2)
-            infeasible = feasibility_penalty(layout, candidates) > 0
+            infeasible = feasibility_penalty(layout, candidates) > 0  # the paper's rule
             for c, xy in enumerate(candidates):
                 ax.plot(
                     xy[:, 0],
@@ -62,8 +76,9 @@ def plot_rollouts(
             ax.plot(best[:, 0], best[:, 1], lw=2.0, color="tab:orange", marker=".", ms=3)
         ax.plot(paths[e, :, 0], paths[e, :, 1], lw=1.5, color="black")
         ax.plot(*paths[e, 0, :2], "o", color="black", ms=5)
-    fig.suptitle(title)
-    fig.tight_layout()
+    fig.suptitle(title, fontsize=9)
+    fig.legend(handles=legend_handles(), loc="lower center", ncol=3, fontsize=7, frameon=False)
+    fig.tight_layout(rect=(0, 0.1, 1, 1))
     out.parent.mkdir(parents=True, exist_ok=True)
     fig.savefig(out, dpi=110)
     plt.close(fig)

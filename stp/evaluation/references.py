@@ -22,20 +22,21 @@ def reference_returns(task: TaskSpec, episodes: int, seed: int = 0) -> dict[str,
     results: dict[str, ScoreSummary] = {}
     for policy in ("expert", "random"):
         rng = np.random.default_rng(seed)
-        returns, successes = np.zeros(episodes), np.zeros(episodes, dtype=bool)
+        rewards = np.zeros((episodes, task.episode_length))
+        successes = np.zeros(episodes, dtype=bool)
         for e in range(episodes):
             env = task.make_env()
             obs, _ = env.reset(seed=seed + e)
             controller = WaypointController(layout, rng)
             controller.set_target(obs[:2], layout.goal_cell)
-            for _ in range(task.episode_length):
+            for step in range(task.episode_length):
                 if policy == "expert":
                     action, _ = controller.action(obs[:2], obs[2:])
                 else:
                     action = rng.uniform(env.action_space.low, env.action_space.high)
                 obs, reward, _, _, _ = env.step(action)
-                returns[e] += reward
+                rewards[e, step] = reward
                 successes[e] |= reward > 0
             env.close()
-        results[policy] = summarize(task, returns, successes)
+        results[policy] = summarize(task, rewards, successes)
     return results

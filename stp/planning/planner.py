@@ -14,6 +14,7 @@ from __future__ import annotations
 
 import dataclasses
 from dataclasses import dataclass
+from typing import Literal
 
 import numpy as np
 import torch
@@ -35,6 +36,9 @@ class PlannerConfig:
     warm_start_shift: bool = False
     feasibility: bool = True  # subtract the wall penalty (mazes only)
     feasibility_weight: float = 5.0  # lambda_fea
+    # Psi: "any" = 1 if the plan's path (agent radius included) touches a wall, the paper's
+    # "should not be selected"; "count" = plan tokens inside walls (the earlier rule).
+    feasibility_mode: Literal["any", "count"] = "any"
     noise_seed: int = 0  # sampling-noise seed of environment 0 (environment j: noise_seed + j)
 
     def __post_init__(self) -> None:
@@ -61,7 +65,10 @@ class PlannerConfig:
             label += "-shift"
         if self.noise_seed:
             label += f"-noise{self.noise_seed}"
-        return label + (f"-fea{self.feasibility_weight:g}" if self.feasibility else "-nofea")
+        if not self.feasibility:
+            return label + "-nofea"
+        mode = "" if self.feasibility_mode == "any" else self.feasibility_mode
+        return label + f"-fea{self.feasibility_weight:g}{mode}"
 
 
 def shift_one_step(plans: torch.Tensor, stride: int) -> torch.Tensor:
@@ -83,6 +90,7 @@ class PlanStep:
     candidates: np.ndarray  # (N, C, H, obs_dim)
     scores: np.ndarray  # (N, C)
     best: np.ndarray  # (N,) index of the selected candidate
+    feasible: np.ndarray | None = None  # (N, C) bool: Psi = 0 (None without a wall penalty)
 
 
 class STPPlanner:
@@ -110,6 +118,9 @@ class STPPlanner:
         # result does not depend on which other episodes share its batch.
         self.generators: list[torch.Generator] = []
         self.previous: torch.Tensor | None = None  # (N, H, D) selected plans, normalised
+        # Decisions scored with the wall penalty, and those where no candidate was feasible.
+        self.decisions = 0
+        self.decisions_without_feasible = 0
 
     def reset(self) -> None:
         """Forget the previous plans (new episodes start from noise)."""
@@ -148,8 +159,13 @@ class STPPlanner:
         )
         scores = self.run.networks.critic(plans).view(n, c)
         plans_raw = self.run.normalizer.unnormalize(plans).view(n, c, h, -1)
+        feasible = None
         if self.layout is not None:
-            penalty = feasibility_penalty(self.layout, plans_raw[..., :2].numpy())
+            mode = self.config.feasibility_mode
+            penalty = feasibility_penalty(self.layout, plans_raw[..., :2].numpy(), mode)
+            feasible = penalty == 0
+            self.decisions += n
+            self.decisions_without_feasible += int((~feasible.any(axis=1)).sum())
             scores = scores - self.config.feasibility_weight * torch.as_tensor(
                 penalty, dtype=scores.dtype
             )
@@ -163,4 +179,5 @@ class STPPlanner:
             candidates=plans_raw.numpy(),
             scores=scores.numpy(),
             best=best.numpy(),
+            feasible=feasible,
         )

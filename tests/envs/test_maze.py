@@ -6,7 +6,14 @@ import numpy as np
 import pytest
 from gymnasium_robotics.envs.maze.point_maze import PointMazeEnv
 
-from stp.envs.maze import D4RL_GOAL_RADIUS, MAZE_LAYOUTS, MazeLayout, feasibility_penalty
+from stp.envs.maze import (
+    AGENT_RADIUS,
+    D4RL_GOAL_RADIUS,
+    MAZE_LAYOUTS,
+    MazeLayout,
+    disc_in_wall,
+    feasibility_penalty,
+)
 from stp.tasks import get_task
 
 LAYOUTS = sorted(MAZE_LAYOUTS)
@@ -97,13 +104,45 @@ def test_feasibility_penalty_counts_states_in_walls() -> None:
     np.testing.assert_array_equal(
         UMAZE.xy_to_cell(plan)[:, 0] == 2, np.abs(plan[:, 1]) < 0.5 - 1e-9
     )
-    penalty = feasibility_penalty(UMAZE, plan)
+    penalty = feasibility_penalty(UMAZE, plan, mode="count")
     assert np.shape(penalty) == () and np.asarray(penalty).dtype == np.float64
     assert penalty == 5.0
     # A state outside the map counts too.
     plan_out = plan.copy()
     plan_out[0] = [100.0, 100.0]
-    assert feasibility_penalty(UMAZE, plan_out) == 6.0
+    assert feasibility_penalty(UMAZE, plan_out, mode="count") == 6.0
+    # The paper's rule: a plan that touches a wall is infeasible, however much of it does.
+    assert feasibility_penalty(UMAZE, plan) == 1.0
+
+
+def test_feasibility_checks_the_segments_between_tokens() -> None:
+    # Two tokens, both in free cells, whose straight segment jumps over wall cell (2, 1).
+    plan = _segment((1, 1), (3, 1), 2)
+    assert not UMAZE.in_wall(plan).any()
+    assert feasibility_penalty(UMAZE, plan, mode="count") == 0.0
+    assert feasibility_penalty(UMAZE, plan) == 1.0
+
+
+def test_feasibility_includes_the_agents_radius() -> None:
+    # Along the top corridor of the U-Maze; the wall row (2, 1..3) has its edge at y = 0.5.
+    edge = UMAZE.cell_center(np.array((2, 1)))[1] + 0.5
+    for gap, expected in ((0.05, 1.0), (0.3, 0.0)):  # agent radius 0.1
+        plan = _segment((1, 1), (1, 3), 6)
+        plan[:, 1] = edge + gap
+        assert not UMAZE.in_wall(plan).any()
+        assert feasibility_penalty(UMAZE, plan) == expected, gap
+
+
+def test_feasibility_ignores_the_current_state() -> None:
+    # The agent itself sits against the wall; a plan that leaves the wall is feasible.
+    edge = UMAZE.cell_center(np.array((2, 1)))[1] + 0.5
+    plan = _segment((1, 1), (1, 3), 6)
+    plan[:, 1] = edge + 0.4
+    plan[0, 1] = edge + 0.05
+    assert disc_in_wall(UMAZE, plan[0], AGENT_RADIUS)
+    assert feasibility_penalty(UMAZE, plan) == 0.0
+    # One that stays against it is not.
+    assert feasibility_penalty(UMAZE, plan[[0, 0, 0]]) == 1.0
 
 
 def test_feasibility_penalty_batched_shapes() -> None:
@@ -113,13 +152,14 @@ def test_feasibility_penalty_batched_shapes() -> None:
     plans = np.broadcast_to(free, (n, c, h, 2)).copy()
     plans[1, 2] = crossing
     plans[2, 0, :3] = [10.0, 10.0]  # three states outside the map
-    penalty = feasibility_penalty(UMAZE, plans)
+    penalty = feasibility_penalty(UMAZE, plans, mode="count")
     assert penalty.shape == (n, c)
     assert penalty.dtype == np.float64
     expected = np.zeros((n, c))
     expected[1, 2] = 5.0
     expected[2, 0] = 3.0
     np.testing.assert_array_equal(penalty, expected)
+    np.testing.assert_array_equal(feasibility_penalty(UMAZE, plans), expected > 0)
 
 
 @pytest.fixture

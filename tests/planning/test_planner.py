@@ -161,8 +161,10 @@ def test_feasibility_penalty_flips_the_choice(monkeypatch, feasibility):
     step = planner.act(np.repeat(START, 2, axis=0))
     assert step.candidates.shape == (2, 2, HORIZON, OBS)
     if feasibility:
-        # critic - 5 * penalty: through = 1 - 5 * 2 = -9, around = 0.5.
-        np.testing.assert_allclose(step.scores, [[-9.0, 0.5], [0.5, -9.0]])
+        # critic - 5 * Psi, Psi = 1 for a plan touching a wall: through = 1 - 5 = -4.
+        np.testing.assert_allclose(step.scores, [[-4.0, 0.5], [0.5, -4.0]])
+        assert step.feasible.tolist() == [[False, True], [True, False]]
+        assert planner.decisions == 2 and planner.decisions_without_feasible == 0
         assert step.best.tolist() == [1, 0]  # around the U
     else:
         np.testing.assert_allclose(step.scores, [[1.0, 0.5], [0.5, 1.0]])
