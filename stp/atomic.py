@@ -1,10 +1,41 @@
-"""Atomic file writes: a killed process never leaves a half-written file in place."""
+"""Atomic file writes: a killed process never leaves a half-written file in place.
+
+The temporary file sits beside its target as `.NAME.PID.tmp[SUFFIX]`. A failed write
+removes its own; one left by a killed process (its PID no longer running) is removed
+the next time the same target is written, so nothing piles up and nothing half-written
+is ever read.
+"""
 
 from __future__ import annotations
 
 import os
+import re
 from collections.abc import Callable
 from pathlib import Path
+
+
+def _pid_alive(pid: int) -> bool:
+    try:
+        os.kill(pid, 0)
+    except ProcessLookupError:
+        return False
+    except PermissionError:  # alive, owned by another user
+        return True
+    return True
+
+
+def remove_stale_temporaries(path: Path) -> list[Path]:
+    """Delete the temporary files of `path` left by processes that are gone."""
+    pattern = re.compile(rf"^\.{re.escape(path.name)}\.(\d+)\.tmp.*$")
+    removed = []
+    if not path.parent.is_dir():
+        return removed
+    for candidate in path.parent.iterdir():
+        match = pattern.match(candidate.name)
+        if match and int(match.group(1)) != os.getpid() and not _pid_alive(int(match.group(1))):
+            candidate.unlink(missing_ok=True)
+            removed.append(candidate)
+    return removed
 
 
 def atomic_write(path: Path | str, write: Callable[[Path], object], suffix: str = "") -> Path:
@@ -15,6 +46,7 @@ def atomic_write(path: Path | str, write: Callable[[Path], object], suffix: str 
     """
     path = Path(path)
     path.parent.mkdir(parents=True, exist_ok=True)
+    remove_stale_temporaries(path)
     tmp = path.with_name(f".{path.name}.{os.getpid()}.tmp{suffix}")
     try:
         write(tmp)

@@ -3,7 +3,9 @@
 from __future__ import annotations
 
 import sys
+import tempfile
 import time
+import traceback
 from dataclasses import dataclass, field
 from pathlib import Path
 from typing import Annotated
@@ -123,12 +125,16 @@ def evaluate_command(
 ) -> None:
     """Evaluate a run: D4RL-normalised score (mean ± s.e.), returns, success rate."""
     from stp.evaluation.evaluate import evaluate_run
-    from stp.evaluation.scores import format_table
 
-    summary, out = evaluate_run(
-        run_dir, planner, options.episodes, options.seed, options.parallel, plot=options.plot
+    _, out = evaluate_run(
+        run_dir,
+        planner,
+        options.episodes,
+        options.seed,
+        options.parallel,
+        plot=options.plot,
+        announce=print,
     )
-    print(format_table([(out.stem, summary)]))
     print(f"results: {out}")
 
 
@@ -144,7 +150,6 @@ def run_command(
     """
     from stp.data.sources import generate_if_missing
     from stp.evaluation.evaluate import evaluate_run
-    from stp.evaluation.scores import format_table
     from stp.tasks import get_task
     from stp.training.config import resolve_config
     from stp.training.run_dir import resumes
@@ -159,16 +164,16 @@ def run_command(
     generated = time.perf_counter()
     run_dir = train(config, resume=resume)
     trained = time.perf_counter()
-    summary, out = evaluate_run(
+    _, out = evaluate_run(
         run_dir,
         planner,
         evaluation.episodes,
         evaluation.seed,
         evaluation.parallel,
         plot=evaluation.plot,
+        announce=print,
     )
     done = time.perf_counter()
-    print(format_table([(out.stem, summary)]))
     print(f"run directory: {run_dir} (results: {out})")
     print(
         f"wall time: data {generated - tick:.0f} s, train {trained - generated:.0f} s, "
@@ -196,6 +201,20 @@ def main(argv: list[str] | None = None) -> None:
     except (DatasetError, CheckpointError, FileExistsError, FileNotFoundError, ValueError) as error:
         print(f"stp: error: {error}", file=sys.stderr)
         raise SystemExit(2) from None
+    except KeyboardInterrupt:
+        print("stp: interrupted; run the same command again to resume", file=sys.stderr)
+        raise SystemExit(130) from None
+    except Exception as error:  # a bug, not a user error: keep the traceback for the report
+        log = Path(tempfile.gettempdir()) / f"stp-error-{time.strftime('%Y%m%d-%H%M%S')}.log"
+        log.write_text(traceback.format_exc())
+        message = (str(error).splitlines() or [""])[0]
+        print(
+            f"stp: unexpected error: {type(error).__name__}: {message} "
+            f"(traceback in {log}; files already written are intact, and the same command "
+            "resumes); please report it",
+            file=sys.stderr,
+        )
+        raise SystemExit(1) from None
 
 
 if __name__ == "__main__":

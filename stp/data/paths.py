@@ -5,15 +5,21 @@ from __future__ import annotations
 import os
 from pathlib import Path
 
+from stp.data.episodes import DatasetError
+
 
 def resolve_data_dir(override: Path | str | None = None) -> Path:
     """`override`, else `$STP_DATA_DIR`, else `$XDG_CACHE_HOME/stp` (default ~/.cache/stp)."""
     if override is not None:
-        return Path(override).expanduser()
-    if env := os.environ.get("STP_DATA_DIR"):
-        return Path(env).expanduser()
-    cache = os.environ.get("XDG_CACHE_HOME") or Path.home() / ".cache"
-    return Path(cache).expanduser() / "stp"
+        folder, origin = Path(override).expanduser(), "--data-dir"
+    elif env := os.environ.get("STP_DATA_DIR"):
+        folder, origin = Path(env).expanduser(), "$STP_DATA_DIR"
+    else:
+        cache = os.environ.get("XDG_CACHE_HOME") or Path.home() / ".cache"
+        folder, origin = Path(cache).expanduser() / "stp", "the default data directory"
+    if folder.exists() and not folder.is_dir():
+        raise DatasetError(f"{folder} ({origin}) is a file, not a directory; pass a directory")
+    return folder
 
 
 def generated_dataset_path(

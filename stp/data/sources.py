@@ -10,6 +10,7 @@ from typing import TYPE_CHECKING
 
 import numpy as np
 
+from stp.data.checks import check_file_task
 from stp.data.d4rl import load_d4rl, read_d4rl_attrs, write_d4rl
 from stp.data.episodes import DatasetError, Episodes
 from stp.data.paths import d4rl_dataset_path, generated_dataset_path, resolve_data_dir
@@ -49,6 +50,7 @@ def generate_dataset(
         raise DatasetError(
             f"--num-transitions must be a positive number of transitions, got {num_transitions}"
         )
+    resolve_data_dir(data_dir)  # a bad data directory is refused before minutes of work
     if task.collector == "sac":
         return _generate_locomotion(task, num_transitions, seed, data_dir, progress, behaviour)
     if task.collector != "waypoints" or task.maze is None:
@@ -227,7 +229,9 @@ def _load_episodes(
     """The file's episodes, and whether they form one stream (D4RL-style maze files)."""
     if path is not None:
         episodes = load_d4rl(path)
-        if task.domain == "maze2d" and "generator" not in read_d4rl_attrs(path):
+        attrs = read_d4rl_attrs(path)
+        check_file_task(task, attrs, str(path))
+        if task.domain == "maze2d" and "generator" not in attrs:
             episodes = _to_pointmaze_task(task, episodes, from_d4rl_frame=True)
         return episodes, True
     if source == "generated":
@@ -240,6 +244,7 @@ def _load_episodes(
                 + f" --seed {seed}"
                 + (f" --data-dir {data_dir}`" if data_dir is not None else "`")
             )
+        check_file_task(task, read_d4rl_attrs(file), str(file))
         return load_d4rl(file), True
     if source == "d4rl":
         episodes = load_d4rl(d4rl_dataset_path(task.d4rl_name))

@@ -4,12 +4,22 @@ from __future__ import annotations
 
 import dataclasses
 import json
+import os
+import tempfile
+from collections.abc import Callable
 from pathlib import Path
 
+from stp.atomic import atomic_write
 from stp.envs.maze import MAZE_LAYOUTS
 from stp.envs.rollout import rollout
 from stp.evaluation.plots import plot_rollouts
-from stp.evaluation.scores import D4RL_PROTOCOL, STICKY_PROTOCOL, ScoreSummary, summarize
+from stp.evaluation.scores import (
+    D4RL_PROTOCOL,
+    STICKY_PROTOCOL,
+    ScoreSummary,
+    format_table,
+    summarize,
+)
 from stp.planning.planner import PlannerConfig, STPPlanner
 from stp.training.run_dir import load_run
 
@@ -22,11 +32,18 @@ def evaluate_run(
     parallel: int = 50,
     plot: bool = True,
     progress: bool = True,
+    announce: Callable[[str], object] | None = None,
 ) -> tuple[ScoreSummary, Path]:
-    """Evaluate `run_dir`'s last checkpoint; returns the summary and the JSON file written."""
+    """Evaluate `run_dir`'s last checkpoint; returns the summary and the JSON file written.
+
+    `announce` (e.g. `print`) gets the score table before anything is written, so a score
+    is never lost to a failed write; the results folder is checked for writing first.
+    """
     if episodes < 1 or parallel < 1:
         raise ValueError(f"need --episodes >= 1 and --parallel >= 1, got {episodes}, {parallel}")
     run = load_run(Path(run_dir))
+    out_dir = Path(run_dir) / "eval"
+    check_writable(out_dir)
     probe = run.task.make_env()
     env_dim = probe.observation_space.shape[0]
     probe.close()
@@ -36,6 +53,7 @@ def evaluate_run(
             f"{run.task.env_id} gives {env_dim}; train on data from this environment"
         )
     planner = planner.resolve(run.task)
+    check_memory(planner, min(parallel, episodes), run.horizon, len(run.normalizer.mean))
     label = planner.label()
     record = (0, run.task.episode_length // 4) if plot else ()
 
@@ -59,10 +77,10 @@ def evaluate_run(
         desc=f"evaluate {run.task.name}",
     )
     summary = summarize(run.task, result.rewards, result.successes)
-    out_dir = Path(run_dir) / "eval"
-    out_dir.mkdir(parents=True, exist_ok=True)
     # Episodes and seed are in the name so a different evaluation never overwrites this one.
     out = out_dir / f"{label}-n{episodes}-seed{seed}.json"
+    if announce is not None:
+        announce(format_table([(out.stem, summary)]))
     payload = {
         **summary.to_dict(),
         "protocol": D4RL_PROTOCOL,
@@ -76,7 +94,7 @@ def evaluate_run(
         "no_feasible_candidate_share": no_feasible_share(planners),
         "environments_per_call": min(parallel, episodes),
     }
-    out.write_text(json.dumps(payload, indent=2) + "\n")
+    atomic_write(out, lambda tmp: tmp.write_text(json.dumps(payload, indent=2) + "\n"))
     if plot and run.task.domain == "maze2d" and run.task.maze:
         plot_rollouts(
             MAZE_LAYOUTS[run.task.maze],
@@ -100,3 +118,33 @@ def plot_title(task: str, label: str, summary: ScoreSummary) -> str:
     if summary.sticky_score_mean is not None:
         title += f", after-first-arrival score {summary.sticky_score_mean:.1f}"
     return title
+
+
+class EvaluationError(ValueError):
+    """Evaluation cannot start: its results could not be written, or it would not fit."""
+
+
+def check_writable(folder: Path) -> None:
+    """Fail before minutes of rollouts, not after, when results cannot be written."""
+    try:
+        folder.mkdir(parents=True, exist_ok=True)
+        with tempfile.NamedTemporaryFile(dir=folder, prefix=".write-check-"):
+            pass
+    except OSError as error:
+        raise EvaluationError(
+            f"{folder}: cannot write evaluation results there ({error.strerror}); make it "
+            "writable, or copy the run directory somewhere writable and evaluate the copy"
+        ) from None
+
+
+def check_memory(planner: PlannerConfig, environments: int, horizon: int, obs_dim: int) -> None:
+    """Refuse a candidate count whose plans alone would not fit in this machine's memory."""
+    plans = environments * (planner.candidates or 1)
+    needed = 4 * plans * horizon * obs_dim * 4  # float32 noise, start, plans and a copy
+    total = os.sysconf("SC_PAGE_SIZE") * os.sysconf("SC_PHYS_PAGES")
+    if needed > total // 2:
+        raise EvaluationError(
+            f"--candidates {planner.candidates} with --parallel {environments} needs about "
+            f"{needed / 2**30:.0f} GiB for the candidate plans, more than half of this "
+            f"machine's {total / 2**30:.0f} GiB; lower --candidates or --parallel"
+        )

@@ -13,6 +13,7 @@ is exact, when M = 1; linear interpolation otherwise; the last token is held).
 from __future__ import annotations
 
 import dataclasses
+import sys
 from dataclasses import dataclass
 from typing import Literal
 
@@ -23,6 +24,9 @@ from stp.envs.maze import MAZE_LAYOUTS, feasibility_penalty
 from stp.planning.sampler import sample_plans, warm_start
 from stp.tasks import TaskSpec
 from stp.training.run_dir import TrainedRun
+
+# K beyond this is a typo, not a setting: it is K network calls per decision.
+MAX_SAMPLING_STEPS = 1000
 
 
 @dataclass
@@ -42,7 +46,10 @@ class PlannerConfig:
     noise_seed: int = 0  # sampling-noise seed of environment 0 (environment j: noise_seed + j)
 
     def __post_init__(self) -> None:
-        _require(self.sampling_steps is None or self.sampling_steps >= 1, "--sampling-steps >= 1")
+        _require(
+            self.sampling_steps is None or 1 <= self.sampling_steps <= MAX_SAMPLING_STEPS,
+            f"--sampling-steps in [1, {MAX_SAMPLING_STEPS}]",
+        )
         _require(self.candidates is None or self.candidates >= 1, "--candidates >= 1")
         _require(0.0 <= self.warm_start_t < 1.0, "--warm-start-t in [0, 1)")
         _require(self.feasibility_weight >= 0.0, "--feasibility-weight >= 0")
@@ -110,6 +117,14 @@ class STPPlanner:
         self.steps: int = config.sampling_steps  # type: ignore[assignment]
         self.candidates: int = config.candidates  # type: ignore[assignment]
         self.model = run.networks.sampling_model
+        smallest = (1.0 - config.warm_start_t if config.warm_start else 1.0) / self.steps
+        if run.step_conditioned and smallest < run.min_trained_step:
+            print(
+                f"note: K={self.steps} takes steps of d={smallest:.4g}, below the smallest "
+                f"step size this run was trained on ({run.min_trained_step:.4g}); those "
+                "steps are taken as flow-matching (d = 0) Euler steps",
+                file=sys.stderr,
+            )
         layout = MAZE_LAYOUTS.get(run.task.maze or "") if run.task.domain == "maze2d" else None
         self.layout = layout if config.feasibility else None
         self.action_low = torch.as_tensor(action_low, dtype=torch.float32)

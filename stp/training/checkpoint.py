@@ -15,8 +15,20 @@ class CheckpointError(ValueError):
 
 
 def save_checkpoint(path: Path, payload: dict[str, Any]) -> None:
-    """torch.save to a temporary file beside `path`, fsync, then rename over it."""
-    atomic_write(path, lambda tmp: torch.save(payload, tmp))
+    """torch.save to a temporary file beside `path`, fsync, then rename over it.
+
+    A failed write (a full disk) leaves the previous checkpoint as it was, so the run
+    resumes from it once the cause is fixed.
+    """
+    try:
+        atomic_write(path, lambda tmp: torch.save(payload, tmp))
+    except (OSError, RuntimeError) as error:  # torch reports a full disk as RuntimeError
+        reason = getattr(error, "strerror", None) or str(error).splitlines()[0]
+        previous = "the previous checkpoint is intact" if path.exists() else "no checkpoint yet"
+        raise CheckpointError(
+            f"{path}: could not write the checkpoint ({reason}); {previous}. Free disk "
+            "space (or fix permissions) and run the same command again to resume"
+        ) from None
 
 
 def load_checkpoint(path: Path) -> dict[str, Any]:

@@ -10,7 +10,7 @@ from pathlib import Path
 from stp.data.windows import Normalizer
 from stp.models.networks import STPNetworks
 from stp.tasks import TaskSpec, get_task
-from stp.training.checkpoint import load_checkpoint
+from stp.training.checkpoint import CheckpointError, load_checkpoint
 from stp.training.config import TrainConfig, config_from_dict, config_to_dict, is_resolved
 
 
@@ -46,8 +46,20 @@ def write_config(paths: RunPaths, config: TrainConfig) -> None:
 def read_config(run_dir: Path) -> TrainConfig:
     paths = RunPaths(Path(run_dir))
     if not paths.config.is_file():
+        if paths.last.is_file():  # config.json lost: every checkpoint keeps a copy
+            return config_from_dict(load_checkpoint(paths.last)["config"])
         raise FileNotFoundError(f"{paths.config}: not a run directory (no config.json)")
-    return config_from_dict(json.loads(paths.config.read_text()))
+    fix = "fix it, or delete it to use the copy kept in checkpoints/last.pt"
+    try:
+        return config_from_dict(json.loads(paths.config.read_text()))
+    except json.JSONDecodeError as error:
+        raise CheckpointError(
+            f"{paths.config}: not valid JSON ({error.msg} at line {error.lineno}); {fix}"
+        ) from None
+    except (TypeError, KeyError, ValueError, AttributeError) as error:
+        raise CheckpointError(
+            f"{paths.config}: not an stp training config ({error}); {fix}"
+        ) from None
 
 
 def resumes(config: TrainConfig) -> bool:
@@ -96,6 +108,7 @@ def load_run(run_dir: Path) -> TrainedRun:
     paths = RunPaths(Path(run_dir))
     config = read_config(paths.root)
     payload = load_checkpoint(paths.last)
+    check_config_matches(paths, config, payload)
     meta = payload["meta"]
     task = get_task(meta["task"])
     networks = STPNetworks(
@@ -105,7 +118,7 @@ def load_run(run_dir: Path) -> TrainedRun:
         config.model,  # type: ignore[arg-type]  # filled in by resolve_config
         relative_xy=meta["relative_xy"],
     )
-    networks.load_state_dict(payload["networks"])
+    load_weights(networks, payload["networks"], paths)
     networks.eval()
     return TrainedRun(
         task=task,
@@ -117,3 +130,32 @@ def load_run(run_dir: Path) -> TrainedRun:
         step_conditioned=meta["step_conditioned"],
         min_trained_step=meta["min_trained_step"],
     )
+
+
+def load_weights(networks: STPNetworks, weights: dict, paths: RunPaths) -> None:
+    """Load a checkpoint's weights; a config.json whose sizes disagree is one clear error."""
+    try:
+        networks.load_state_dict(weights)
+    except RuntimeError as error:
+        first = str(error).splitlines()[1].strip() if "\n" in str(error) else str(error)
+        raise CheckpointError(
+            f"{paths.last}: its weights do not fit the network sizes in {paths.config} "
+            f"({first}); restore the run's config.json (or delete it to use the copy in "
+            "the checkpoint)"
+        ) from None
+
+
+def check_config_matches(paths: RunPaths, config: TrainConfig, payload: dict) -> None:
+    """config.json must describe the run its checkpoint holds (its end may have moved)."""
+    saved = payload.get("config")
+    if saved is None:
+        return
+    wanted = config_to_dict(config)
+    changed = sorted(
+        k for k in wanted if k not in ("run_dir", "steps") and saved.get(k) != wanted[k]
+    )
+    if changed:
+        raise CheckpointError(
+            f"{paths.config} disagrees with {paths.last} on {', '.join(changed)}; restore "
+            "the run's config.json (or delete it to use the checkpoint's copy)"
+        )

@@ -22,6 +22,7 @@ import torch
 from torch.utils.tensorboard import SummaryWriter
 from tqdm import tqdm
 
+from stp.data.checks import check_task_dimensions, check_windows
 from stp.data.sources import load_task_episodes
 from stp.data.windows import Normalizer, ReturnScaler, WindowBatch, WindowDataset
 from stp.models.networks import STPNetworks
@@ -31,7 +32,14 @@ from stp.objectives.shortcut import shortcut_loss, shortcut_targets
 from stp.tasks import TaskSpec, get_task
 from stp.training.checkpoint import check_compatible, load_checkpoint, save_checkpoint
 from stp.training.config import TrainConfig, config_to_dict, is_resolved, resolve_config
-from stp.training.run_dir import RunPaths, resume_config, write_config
+from stp.training.run_dir import (
+    RunPaths,
+    check_config_matches,
+    load_weights,
+    resume_config,
+    write_config,
+)
+from stp.training.run_lock import run_lock
 
 LOSS_KEYS = ("loss_fm", "loss_sc", "loss_critic", "loss_id")
 
@@ -60,7 +68,14 @@ def train(config: TrainConfig, resume: bool = False, progress: bool = True) -> P
         config = resolve_config(config)
     task = get_task(config.task)
     paths = RunPaths(Path(config.run_dir))  # type: ignore[arg-type]
+    with run_lock(paths.root):
+        return _train(config, task, paths, resume, progress)
 
+
+def _train(
+    config: TrainConfig, task: TaskSpec, paths: RunPaths, resume: bool, progress: bool
+) -> Path:
+    """`train`'s body, run while holding the run directory's lock."""
     # 1. Restore: the checkpoint keeps the statistics the run was started with.
     payload = restore(paths, config) if resume else None
     if payload is None and paths.last.exists():
@@ -79,6 +94,8 @@ def train(config: TrainConfig, resume: bool = False, progress: bool = True) -> P
         seed=config.data.seed,
         maze_paths=config.data.maze_paths,
     )
+    check_task_dimensions(task, episodes)
+    check_windows(episodes, config.horizon, config.stride)  # type: ignore[arg-type]
     fingerprint = episodes.fingerprint()
     if payload is not None:
         check_compatible(
@@ -159,6 +176,7 @@ def restore(paths: RunPaths, config: TrainConfig) -> dict[str, Any] | None:
     if not paths.last.exists():
         return None
     payload = load_checkpoint(paths.last)
+    check_config_matches(paths, config, payload)
     if payload["meta"]["step"] > config.steps:  # type: ignore[operator]
         raise ValueError(
             f"{paths.root} is already at step {payload['meta']['step']}; "
@@ -187,7 +205,7 @@ def build(
     )
     state = TrainingState(networks, optimizer, torch.Generator().manual_seed(config.seed), 0)
     if payload is not None:
-        networks.load_state_dict(payload["networks"])
+        load_weights(networks, payload["networks"], RunPaths(Path(config.run_dir)))  # type: ignore[arg-type]
         optimizer.load_state_dict(payload["optimizer"])
         state.generator.set_state(payload["generator"])
         state.step = payload["meta"]["step"]

@@ -1,0 +1,295 @@
+"""A careless user's mistakes: each is one line on stderr, exit status 2, and nothing is lost."""
+
+from __future__ import annotations
+
+import dataclasses
+import json
+import os
+import signal
+import subprocess
+import sys
+import time
+from pathlib import Path
+
+import h5py
+import numpy as np
+import pytest
+import torch
+
+from stp.atomic import atomic_write, remove_stale_temporaries
+from stp.cli import main
+from stp.data.d4rl import write_d4rl
+from stp.training import checkpoint as checkpoint_module
+from stp.training.config import TrainConfig, config_to_dict
+from stp.training.run_dir import RunPaths, load_run
+from stp.training.trainer import resume_training, train
+
+
+def one_line_error(argv: list[str], capsys: pytest.CaptureFixture[str]) -> str:
+    with pytest.raises(SystemExit) as exit_info:
+        main(argv)
+    assert exit_info.value.code == 2
+    err = capsys.readouterr().err.strip()
+    assert "Traceback" not in err, err
+    last = err.replace("\r", "\n").splitlines()[-1]  # after any progress bar
+    assert last.startswith("stp: error: "), err
+    return last
+
+
+def trained_tiny(tiny_config: TrainConfig) -> Path:
+    return train(tiny_config, progress=False)
+
+
+# --- one writer per run directory ---------------------------------------------------
+
+
+def _start_training(config: TrainConfig, tmp_path: Path, steps: int) -> subprocess.Popen:
+    config_file = tmp_path / "writer.json"
+    config_file.write_text(json.dumps(config_to_dict(dataclasses.replace(config, steps=steps))))
+    script = (
+        "import json, sys; from stp.training.config import config_from_dict; "
+        "from stp.training.trainer import train; "
+        "train(config_from_dict(json.load(open(sys.argv[1]))), progress=False)"
+    )
+    return subprocess.Popen([sys.executable, "-c", script, str(config_file)])
+
+
+def _wait_for(path: Path, process: subprocess.Popen, seconds: float = 60.0) -> None:
+    deadline = time.monotonic() + seconds
+    while not path.exists():
+        assert process.poll() is None, "the first writer exited early"
+        assert time.monotonic() < deadline, f"{path} never appeared"
+        time.sleep(0.05)
+
+
+def test_a_second_writer_is_refused_and_a_dead_writers_lock_is_taken_over(
+    tiny_config: TrainConfig, tmp_path: Path, capsys
+):
+    first = _start_training(tiny_config, tmp_path, steps=100_000)
+    paths = RunPaths(tiny_config.run_dir)  # type: ignore[arg-type]
+    try:
+        _wait_for(paths.root / "run.lock.pid", first)
+        # Before its first checkpoint the run is already protected.
+        argv = ["train", "maze2d-umaze", "--run-dir", str(paths.root)]
+        err = one_line_error([*argv, "--data.data-dir", str(tiny_config.data.data_dir)], capsys)
+        assert f"another stp process (PID {first.pid})" in err
+        _wait_for(paths.last, first)
+    finally:
+        first.send_signal(signal.SIGKILL)
+        first.wait()
+    # The killed writer's lock went with it: the run resumes.
+    resume_training(paths.root, steps=20, progress=False)
+    assert load_run(paths.root).step == 20
+
+
+def test_run_dir_or_data_dir_naming_a_file(tmp_path: Path, capsys):
+    a_file = tmp_path / "file"
+    a_file.write_text("not a directory")
+    err = one_line_error(["train", "maze2d-umaze", "--run-dir", str(a_file)], capsys)
+    assert "is a file, not a directory" in err
+    err = one_line_error(["data", "generate", "maze2d-umaze", "--data-dir", str(a_file)], capsys)
+    assert "is a file, not a directory" in err
+
+
+# --- evaluation keeps its score --------------------------------------------------------
+
+
+def test_evaluation_refuses_an_unwritable_results_folder_before_it_starts(
+    tiny_config: TrainConfig, capsys
+):
+    run_dir = trained_tiny(tiny_config)
+    (run_dir / "eval").write_text("a file where the results folder should be")
+    tick = time.perf_counter()
+    err = one_line_error(["evaluate", str(run_dir), "--episodes", "50"], capsys)
+    assert "cannot write evaluation results" in err
+    assert time.perf_counter() - tick < 30  # refused before 50 episodes of rollouts
+
+
+def test_the_table_is_printed_before_anything_is_written(
+    tiny_config: TrainConfig, monkeypatch, capsys
+):
+    from stp.evaluation import evaluate
+
+    run_dir = trained_tiny(tiny_config)
+
+    def full_disk(path, write, suffix=""):
+        raise OSError(28, "No space left on device")
+
+    monkeypatch.setattr(evaluate, "atomic_write", full_disk)
+    with pytest.raises(SystemExit):
+        main(["evaluate", str(run_dir), "--episodes", "2", "--parallel", "2", "--candidates", "2"])
+    captured = capsys.readouterr()
+    assert "| K3-C2-warm-fea5-n2-seed0 | maze2d-umaze | 2 |" in captured.out
+
+
+def test_absurd_candidates_and_sampling_steps_are_refused(tiny_config: TrainConfig, capsys):
+    run_dir = trained_tiny(tiny_config)
+    err = one_line_error(["evaluate", str(run_dir), "--candidates", "100000000"], capsys)
+    assert "GiB for the candidate plans" in err
+    err = one_line_error(["evaluate", str(run_dir), "--sampling-steps", "1000000000"], capsys)
+    assert "--sampling-steps in [1, 1000]" in err
+
+
+def test_steps_below_the_smallest_trained_step_are_announced(tiny_config: TrainConfig, capsys):
+    from stp.planning.planner import PlannerConfig, STPPlanner
+
+    run = load_run(trained_tiny(tiny_config))
+    bounds = -np.ones(2), np.ones(2)
+    STPPlanner(run, PlannerConfig(sampling_steps=3), *bounds)
+    assert "below the smallest step size" not in capsys.readouterr().err
+    STPPlanner(run, PlannerConfig(sampling_steps=100), *bounds)
+    assert "below the smallest step size this run was trained on" in capsys.readouterr().err
+
+
+# --- data for another task, or windows it cannot fill --------------------------------------
+
+
+def _maze_arrays(n: int, obs_dim: int = 4) -> dict[str, np.ndarray]:
+    rng = np.random.default_rng(0)
+    return {
+        "observations": rng.normal(size=(n, obs_dim)).astype(np.float32),
+        "actions": rng.uniform(-1, 1, size=(n, 2)).astype(np.float32),
+        "rewards": np.zeros(n, np.float32),
+        "terminals": np.zeros(n, bool),
+        "timeouts": np.zeros(n, bool),
+    }
+
+
+def test_a_file_of_another_shape_or_task_is_refused_before_training(tmp_path: Path, capsys):
+    maze_file = write_d4rl(tmp_path / "maze.hdf5", _maze_arrays(500))
+    run = ["--run-dir", str(tmp_path / "run"), "--steps", "10"]
+    err = one_line_error(["train", "hopper-medium", "--data.path", str(maze_file), *run], capsys)
+    assert "4-dim observations and 2-dim actions, but hopper-medium" in err
+    umaze_file = write_d4rl(tmp_path / "umaze.hdf5", _maze_arrays(500), {"task": "maze2d-umaze"})
+    err = one_line_error(["train", "maze2d-medium", "--data.path", str(umaze_file), *run], capsys)
+    assert "holds maze2d-umaze data, not maze2d-medium" in err
+    assert not (tmp_path / "run" / "checkpoints").exists()
+
+
+def test_windows_the_episodes_cannot_fill_are_refused(tiny_config: TrainConfig, tmp_path, capsys):
+    data = ["--data.data-dir", str(tiny_config.data.data_dir), "--data.num-transitions", "3000"]
+    run = ["--run-dir", str(tmp_path / "run"), "--steps", "10"]
+    argv = ["train", "maze2d-umaze", "--horizon", "1000", "--stride", "100", *data, *run]
+    err = one_line_error(argv, capsys)
+    assert "not even a quarter of a plan" in err
+
+
+def test_config_json_that_disagrees_with_its_checkpoint(tiny_config: TrainConfig, capsys):
+    run_dir = trained_tiny(tiny_config)
+    config_file = RunPaths(run_dir).config
+    original = config_file.read_text()
+    # Another model size: refused by evaluate and resume, naming both files.
+    edited = json.loads(original)
+    edited["model"]["hidden"] = 32
+    config_file.write_text(json.dumps(edited))
+    err = one_line_error(["evaluate", str(run_dir)], capsys)
+    assert "config.json disagrees with" in err and "last.pt on model" in err
+    err = one_line_error(["train", "--resume", str(run_dir)], capsys)
+    assert "last.pt on model" in err
+    # Another task.
+    edited = json.loads(original)
+    edited["task"] = "maze2d-medium"
+    config_file.write_text(json.dumps(edited))
+    assert "on task" in one_line_error(["evaluate", str(run_dir)], capsys)
+    # Not JSON at all.
+    config_file.write_text("{ this is not json")
+    err = one_line_error(["evaluate", str(run_dir)], capsys)
+    assert "config.json: not valid JSON" in err
+    # Deleted: the checkpoint's copy is used.
+    config_file.unlink()
+    assert load_run(run_dir).step == 30
+
+
+# --- interrupted and failed writes ---------------------------------------------------------
+
+
+def test_a_checkpoint_write_that_fails_midway_keeps_the_last_one(
+    tiny_config: TrainConfig, monkeypatch, capsys
+):
+    run_dir = train(dataclasses.replace(tiny_config, steps=10), progress=False)
+    paths = RunPaths(run_dir)
+    before = paths.last.read_bytes()
+    real_save = torch.save
+
+    def disk_full_midway(obj, f, *args, **kwargs):
+        real_save({"partial": True}, f)  # some bytes reach the temporary file
+        raise OSError(28, "No space left on device")
+
+    monkeypatch.setattr(checkpoint_module.torch, "save", disk_full_midway)
+    err = one_line_error(["train", "--resume", str(run_dir), "--steps", "20"], capsys)
+    assert "could not write the checkpoint (No space left on device)" in err
+    assert paths.last.read_bytes() == before
+    assert not [p for p in paths.last.parent.iterdir() if p.name.endswith(".tmp")]
+    monkeypatch.setattr(checkpoint_module.torch, "save", real_save)
+    resume_training(run_dir, steps=20, progress=False)
+    assert load_run(run_dir).step == 20
+
+
+def test_stale_temporary_files_of_dead_processes_are_removed(tmp_path: Path):
+    target = tmp_path / "data.hdf5"
+    dead = subprocess.Popen([sys.executable, "-c", "pass"])
+    dead.wait()
+    stale = tmp_path / f".data.hdf5.{dead.pid}.tmp"
+    mine = tmp_path / f".data.hdf5.{os.getpid()}.tmp"
+    other_target = tmp_path / f".other.hdf5.{dead.pid}.tmp"
+    for path in (stale, mine, other_target):
+        path.write_bytes(b"half written")
+    assert remove_stale_temporaries(target) == [stale]
+    assert mine.exists() and other_target.exists()
+    mine.unlink()
+    atomic_write(target, lambda tmp: tmp.write_text("done"))
+    assert sorted(p.name for p in tmp_path.iterdir()) == [other_target.name, "data.hdf5"]
+
+
+def _killed_then_rerun(argv: list[str], marker, seconds: float) -> None:
+    """Start `stp argv`, kill -9 it `seconds` after `marker()` turns true, run it again."""
+    process = subprocess.Popen([sys.executable, "-m", "stp", *argv], stderr=subprocess.DEVNULL)
+    deadline = time.monotonic() + 120
+    while not marker() and time.monotonic() < deadline and process.poll() is None:
+        time.sleep(0.02)
+    time.sleep(seconds)
+    process.send_signal(signal.SIGKILL)
+    assert process.wait() == -signal.SIGKILL, "it finished before the kill; lengthen the job"
+    subprocess.run([sys.executable, "-m", "stp", *argv], check=True, capture_output=True)
+
+
+def test_killed_data_generation_and_evaluation_finish_as_if_uninterrupted(
+    tiny_config: TrainConfig, tmp_path: Path
+):
+    from stp.data.sources import generate_dataset
+    from stp.tasks import get_task
+
+    data = tmp_path / "data"
+    generate = ["data", "generate", "maze2d-umaze", "--num-transitions", "30000",
+                "--data-dir", str(data)]  # fmt: skip
+    _killed_then_rerun(generate, lambda: True, seconds=4.0)
+    clean = generate_dataset(get_task("maze2d-umaze"), 30000, 0, tmp_path / "clean", False)
+    with h5py.File(data / clean.name) as a, h5py.File(clean) as b:
+        np.testing.assert_array_equal(a["observations"][()], b["observations"][()])
+    assert sorted(p.name for p in data.iterdir()) == [clean.name]  # no temporary file left
+
+    run_dir = trained_tiny(tiny_config)
+    evaluate = ["evaluate", str(run_dir), "--episodes", "3", "--parallel", "1",
+                "--candidates", "4", "--no-plot"]  # fmt: skip
+    _killed_then_rerun(evaluate, lambda: (run_dir / "eval").exists(), seconds=1.0)
+    (result,) = (run_dir / "eval").glob("*.json")
+    after_kill = json.loads(result.read_text())
+    result.unlink()
+    subprocess.run([sys.executable, "-m", "stp", *evaluate], check=True, capture_output=True)
+    assert json.loads(result.read_text())["returns"] == after_kill["returns"]
+
+
+def test_an_unexpected_error_is_one_line_naming_its_traceback_log(monkeypatch, capsys):
+    import stp.cli
+
+    def broken() -> None:
+        raise ZeroDivisionError("a bug")
+
+    monkeypatch.setattr(stp.cli, "tasks_command", broken)
+    with pytest.raises(SystemExit) as exit_info:
+        main(["tasks"])
+    assert exit_info.value.code == 1
+    err = capsys.readouterr().err.strip()
+    assert len(err.splitlines()) == 1 and "ZeroDivisionError: a bug" in err
+    log = Path(err.split("traceback in ")[1].split(";")[0])
+    assert "ZeroDivisionError" in log.read_text()
