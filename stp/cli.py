@@ -58,6 +58,22 @@ class EvalOptions:
     plot: bool = True  # draw maze pictures of a few episodes (mazes only)
 
 
+def _evaluate(run_dir: Path, planner: PlannerConfig, options: EvalOptions) -> Path:
+    """Evaluate, print the score table (before any file is written), return the JSON path."""
+    from stp.evaluation.evaluate import evaluate_run
+
+    _, out = evaluate_run(
+        run_dir,
+        planner,
+        options.episodes,
+        options.seed,
+        options.parallel,
+        plot=options.plot,
+        announce=print,
+    )
+    return out
+
+
 def tasks_command() -> None:
     """Print the task registry: planning settings and D4RL references per task."""
     from stp.tasks import TASKS
@@ -124,18 +140,7 @@ def evaluate_command(
     options: Annotated[EvalOptions, tyro.conf.arg(name="")] = EvalOptions(),  # noqa: B008
 ) -> None:
     """Evaluate a run: D4RL-normalised score (mean ± s.e.), returns, success rate."""
-    from stp.evaluation.evaluate import evaluate_run
-
-    _, out = evaluate_run(
-        run_dir,
-        planner,
-        options.episodes,
-        options.seed,
-        options.parallel,
-        plot=options.plot,
-        announce=print,
-    )
-    print(f"results: {out}")
+    print(f"results: {_evaluate(run_dir, planner, options)}")
 
 
 def run_command(
@@ -149,7 +154,6 @@ def run_command(
     --evaluation.episodes 150 for the paper's protocol. An interrupted run resumes.
     """
     from stp.data.sources import generate_if_missing
-    from stp.evaluation.evaluate import evaluate_run
     from stp.tasks import get_task
     from stp.training.config import resolve_config
     from stp.training.run_dir import resumes
@@ -164,15 +168,7 @@ def run_command(
     generated = time.perf_counter()
     run_dir = train(config, resume=resume)
     trained = time.perf_counter()
-    _, out = evaluate_run(
-        run_dir,
-        planner,
-        evaluation.episodes,
-        evaluation.seed,
-        evaluation.parallel,
-        plot=evaluation.plot,
-        announce=print,
-    )
+    out = _evaluate(run_dir, planner, evaluation)
     done = time.perf_counter()
     print(f"run directory: {run_dir} (results: {out})")
     print(
