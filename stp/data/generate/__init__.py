@@ -1,1 +1,1 @@
-"""Dataset generators for tasks whose data cannot be downloaded here."""
+"""Dataset generators: D4RL's collection recipes, run locally to make the data."""
