@@ -293,3 +293,20 @@ def test_an_unexpected_error_is_one_line_naming_its_traceback_log(monkeypatch, c
     assert len(err.splitlines()) == 1 and "ZeroDivisionError: a bug" in err
     log = Path(err.split("traceback in ")[1].split(";")[0])
     assert "ZeroDivisionError" in log.read_text()
+
+
+def test_odd_dtypes_train_and_extreme_values_are_refused(tmp_path: Path, capsys):
+    arrays = _maze_arrays(400)
+    arrays["observations"] = (arrays["observations"] * 10).astype(np.int16)  # integer states
+    arrays["actions"] = arrays["actions"].astype(np.float64)
+    arrays["rewards"] = np.zeros(400, dtype=bool)
+    arrays["timeouts"][199] = True
+    odd = write_d4rl(tmp_path / "odd.hdf5", arrays, {"task": "maze2d-umaze"})
+    main(["train", "maze2d-umaze", "--data.path", str(odd), "--data.maze-paths", "arrivals",
+          "--steps", "3", "--horizon", "4", "--stride", "2", "--run-dir", str(tmp_path / "run")])  # fmt: skip
+    assert load_run(tmp_path / "run").step == 3
+    arrays["observations"] = arrays["observations"].astype(np.float32)
+    arrays["observations"][5, 0] = 3e30  # finite, but no maze is that large
+    huge = write_d4rl(tmp_path / "huge.hdf5", arrays)
+    argv = ["train", "maze2d-umaze", "--data.path", str(huge), "--run-dir", str(tmp_path / "r2")]
+    assert "holds values up to 3e+30" in one_line_error(argv, capsys)

@@ -13,6 +13,10 @@ from dataclasses import dataclass
 
 import numpy as np
 
+# Larger magnitudes are corruption or wrong units (states, actions and rewards of the
+# paper's tasks stay far below), and they overflow float32 statistics.
+MAX_MAGNITUDE = 1e6
+
 
 class DatasetError(ValueError):
     """A dataset file is missing, malformed or holds values we cannot train on."""
@@ -52,6 +56,14 @@ class Episodes:
                 raise DatasetError(
                     f"{self.source}: '{key}' holds {int(bad.sum())} NaN/inf values "
                     f"(first at row {row}); clean or drop those steps before training"
+                )
+            huge = np.abs(array) > MAX_MAGNITUDE
+            if huge.any():
+                row = int(np.argwhere(huge)[0][0])
+                raise DatasetError(
+                    f"{self.source}: '{key}' holds values up to {float(np.abs(array).max()):.3g} "
+                    f"(first beyond {MAX_MAGNITUDE:g} at row {row}), which no state, action or "
+                    "reward of these tasks reaches; check the file's units or corruption"
                 )
         if len(self.starts) != len(self.lengths) or int(self.lengths.sum()) != n:
             raise DatasetError(f"{self.source}: episode boundaries do not cover the {n} steps")
