@@ -302,8 +302,9 @@ def test_odd_dtypes_train_and_extreme_values_are_refused(tmp_path: Path, capsys)
     arrays["rewards"] = np.zeros(400, dtype=bool)
     arrays["timeouts"][199] = True
     odd = write_d4rl(tmp_path / "odd.hdf5", arrays, {"task": "maze2d-umaze"})
-    main(["train", "maze2d-umaze", "--data.path", str(odd), "--data.maze-paths", "arrivals",
-          "--steps", "3", "--horizon", "4", "--stride", "2", "--run-dir", str(tmp_path / "run")])  # fmt: skip
+    data = ["--data.path", str(odd), "--data.maze-paths", "arrivals"]
+    windows = ["--horizon", "4", "--stride", "2", "--run-dir", str(tmp_path / "run")]
+    main(["train", "maze2d-umaze", *data, "--steps", "3", *windows])
     assert load_run(tmp_path / "run").step == 3
     arrays["observations"] = arrays["observations"].astype(np.float32)
     arrays["observations"][5, 0] = 3e30  # finite, but no maze is that large
