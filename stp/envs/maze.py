@@ -136,15 +136,21 @@ def feasibility_penalty(layout: MazeLayout, xy: np.ndarray, mode: str = "any") -
     selected"): 1.0 when the agent's disc, moved along the straight segments between the
     plan's tokens, touches a wall anywhere after the current state; else 0.0. With
     critic values in [-1, 1] and lambda_fea = 5 no such plan outranks a feasible one,
-    and when none is feasible the critic alone chooses. "count": the number of plan
-    tokens whose centre lies in a wall (the earlier rule, kept for comparison).
+    and when none is feasible the critic alone chooses. "prefix": the same, plus the share
+    of the plan's path after its first wall contact (in (1, 2] for a plan that touches),
+    so that when none is feasible the plan that stays clear longest wins. "count": the
+    number of plan tokens whose centre lies in a wall (the earlier rule, for comparison).
     """
     if mode == "count":
         return layout.in_wall(xy).sum(axis=-1).astype(np.float64)
-    if mode != "any":
-        raise ValueError(f"unknown feasibility mode {mode!r}; use any or count")
-    hits = disc_in_wall(layout, plan_path_points(xy), AGENT_RADIUS)
-    return hits.any(axis=-1).astype(np.float64)
+    if mode not in ("any", "prefix"):
+        raise ValueError(f"unknown feasibility mode {mode!r}; use any, prefix or count")
+    hits = disc_in_wall(layout, plan_path_points(xy), AGENT_RADIUS)  # (..., points)
+    touches = hits.any(axis=-1)
+    if mode == "any":
+        return touches.astype(np.float64)
+    first = np.where(touches, hits.argmax(axis=-1), hits.shape[-1])
+    return np.where(touches, 2.0 - first / hits.shape[-1], 0.0)
 
 
 class Maze2DEnv(gym.Wrapper):

@@ -41,8 +41,9 @@ class PlannerConfig:
     feasibility: bool = True  # subtract the wall penalty (mazes only)
     feasibility_weight: float = 5.0  # lambda_fea
     # Psi: "any" = 1 if the plan's path (agent radius included) touches a wall, the paper's
-    # "should not be selected"; "count" = plan tokens inside walls (the earlier rule).
-    feasibility_mode: Literal["any", "count"] = "any"
+    # "should not be selected"; "prefix" = the same, and among plans that all touch, the
+    # one that stays clear longest wins; "count" = plan tokens inside walls (earlier rule).
+    feasibility_mode: Literal["any", "prefix", "count"] = "any"
     noise_seed: int = 0  # sampling-noise seed of environment 0 (environment j: noise_seed + j)
 
     def __post_init__(self) -> None:

@@ -230,3 +230,15 @@ def test_maze2d_never_terminates_truncates_at_episode_length(umaze_env) -> None:
         assert not terminated
         assert truncated == (t == 300), t
     assert all(r == 1.0 for r in rewards)
+
+
+def test_prefix_mode_ranks_plans_that_touch_by_how_long_they_stay_clear() -> None:
+    early = _segment((1, 1), (3, 1), 6)  # into wall cell (2, 1) on its first segments
+    late = _segment((1, 1), (1, 3), 6)
+    late[-1] = UMAZE.cell_center(np.array((2, 2)))  # clear until its last token, a wall
+    free = _segment((1, 1), (1, 3), 6)
+    plans = np.stack([early, late, free])
+    penalty = feasibility_penalty(UMAZE, plans, mode="prefix")
+    assert penalty[2] == 0.0
+    assert 1.0 < penalty[1] < penalty[0] <= 2.0
+    np.testing.assert_array_equal(feasibility_penalty(UMAZE, plans), [1.0, 1.0, 0.0])
