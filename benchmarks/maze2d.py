@@ -30,8 +30,9 @@ from stp.evaluation.evaluate import evaluate_run
 from stp.evaluation.scores import standard_error
 from stp.planning.planner import PlannerConfig
 from stp.tasks import get_task
+from stp.training.checkpoint import load_checkpoint
 from stp.training.config import DataConfig, TrainConfig, resolve_config
-from stp.training.run_dir import resumes
+from stp.training.run_dir import RunPaths, resumes
 from stp.training.trainer import train
 
 RESULTS = Path(__file__).parent / "results" / "maze2d.json"
@@ -63,6 +64,8 @@ def trained_run(task: str, seed: int, steps: int | None, root: Path, arrivals: b
         )
     )
     resume = resumes(config)
+    if resume and load_checkpoint(RunPaths(root / name).last)["meta"]["step"] >= config.steps:
+        return root / name  # finished: no lock taken, so evaluations can run side by side
     generate_if_missing(get_task(task), progress=False)
     train(config, resume=resume)
     return root / name

@@ -172,6 +172,11 @@ def test_windows_the_episodes_cannot_fill_are_refused(tiny_config: TrainConfig, 
     argv = ["train", "maze2d-umaze", "--horizon", "1000", "--stride", "100", *data, *run]
     err = one_line_error(argv, capsys)
     assert "not even a quarter of a plan" in err
+    # One 100-step episode cannot fill a quarter of H x M = 32 x 15 either.
+    single = write_d4rl(tmp_path / "single.hdf5", _maze_arrays(100))
+    argv = ["train", "maze2d-umaze", "--data.path", str(single), "--data.maze-paths", "arrivals",
+            *run]  # fmt: skip
+    assert "the longest episode has 100 steps" in one_line_error(argv, capsys)
 
 
 def test_config_json_that_disagrees_with_its_checkpoint(tiny_config: TrainConfig, capsys):
