@@ -138,11 +138,18 @@ def generate_if_missing(
     progress: bool = True,
 ) -> Path:
     """The generated dataset of `task`, generated first if it is not on disk yet."""
-    n = num_transitions if num_transitions is not None else default_num_transitions(task)
-    file = generated_dataset_path(task.name, n, seed, data_dir)
+    n, file = generated_file(task, num_transitions, seed, data_dir)
     if file.is_file():
         return file
     return generate_dataset(task, n, seed, data_dir, progress=progress)
+
+
+def generated_file(
+    task: TaskSpec, num_transitions: int | None, seed: int, data_dir: Path | None
+) -> tuple[int | None, Path]:
+    """The size (D4RL's when not given) and path of `task`'s generated dataset."""
+    n = num_transitions if num_transitions is not None else default_num_transitions(task)
+    return n, generated_dataset_path(task.name, n, seed, data_dir)
 
 
 def d4rl_maze_to_pointmaze(
@@ -235,8 +242,7 @@ def _load_episodes(
             episodes = _to_pointmaze_task(task, episodes, from_d4rl_frame=True)
         return episodes, True
     if source == "generated":
-        n = num_transitions if num_transitions is not None else default_num_transitions(task)
-        file = generated_dataset_path(task.name, n, seed, data_dir)
+        n, file = generated_file(task, num_transitions, seed, data_dir)
         if not file.is_file():
             raise DatasetError(
                 f"{file}: not generated yet; run `stp data generate {task.name}"
