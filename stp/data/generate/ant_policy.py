@@ -1,0 +1,165 @@
+"""The low-level ant policy that AntMaze data are collected with, trained once per seed.
+
+Stable-Baselines3 SAC on `DirectionFollowingAnt` (envs/ant_direction.py), OGBench's
+recipe: reward the torso's velocity along a commanded direction. Why a direction and
+not a goal: D4RL's collector rescaled the relative waypoint to norm 10 before its
+goal-reaching policy saw it, so what that policy followed was a direction already.
+One gradient step per two environment steps (`train_freq=2`) halves SAC's cost on a
+CPU core. Every `checkpoint_every` steps the model, its replay buffer and the record
+are saved beside the policy (`*.partial.*`), and a killed run continues from there.
+"""
+
+from __future__ import annotations
+
+import json
+from dataclasses import asdict, dataclass, field
+from pathlib import Path
+from typing import TYPE_CHECKING, Any
+
+import numpy as np
+from tqdm import tqdm
+
+from stp.atomic import atomic_write
+from stp.envs.ant_direction import DirectionFollowingAnt
+
+if TYPE_CHECKING:
+    from stable_baselines3 import SAC
+
+
+@dataclass
+class AntPolicyConfig:
+    """How the direction-following ant is trained."""
+
+    sac_steps: int = 400_000  # environment steps (OGBench trains its ant for about 400k)
+    train_freq: int = 2  # environment steps per SAC gradient step
+    learning_starts: int = 10_000  # uniformly random steps before SAC updates (RL Zoo value)
+    checkpoint_every: int = 25_000  # steps between saves of the unfinished run (resumable)
+    eval_episodes: int = 3  # episodes of the mean action per evaluation (at each checkpoint)
+
+
+@dataclass
+class AntPolicyRecord:
+    """What the training run produced; saved as JSON beside the policy."""
+
+    seed: int
+    sac_steps: int = 0
+    # (step, mean velocity along the commanded direction, m/s) of the mean action
+    evaluations: list[tuple[int, float]] = field(default_factory=list)
+    config: dict[str, Any] = field(default_factory=dict)
+
+
+def ant_policy_path(seed: int, data_dir: Path) -> Path:
+    return data_dir / "behaviour" / f"ant-direction-sac-seed{seed}.zip"
+
+
+def _partial_paths(policy_path: Path) -> tuple[Path, Path, Path]:
+    stem = policy_path.stem
+    return (
+        policy_path.with_name(f"{stem}.partial.zip"),
+        policy_path.with_name(f"{stem}.partial-buffer.pkl"),
+        policy_path.with_name(f"{stem}.partial.json"),
+    )
+
+
+def _write_record(path: Path, record: AntPolicyRecord) -> None:
+    text = json.dumps(asdict(record), indent=2)
+    atomic_write(path, lambda tmp: tmp.write_text(text))
+
+
+def direction_speed(model: SAC, episodes: int, seed: int, length: int = 500) -> float:
+    """Mean torso velocity along the commanded direction (m/s) under the mean action."""
+    env = DirectionFollowingAnt(episode_length=length)
+    speeds = []
+    for episode in range(episodes):
+        obs, _ = env.reset(seed=seed + episode)
+        done = False
+        while not done:
+            action, _ = model.predict(obs, deterministic=True)
+            obs, _, terminated, truncated, info = env.step(action)
+            speeds.append(info["velocity_along"])
+            done = terminated or truncated
+    env.close()
+    return float(np.mean(speeds))
+
+
+def train_ant_policy(
+    seed: int, policy_path: Path, config: AntPolicyConfig | None = None, progress: bool = True
+) -> AntPolicyRecord:
+    """Train (or continue training) the direction-following ant; save policy and record."""
+    from stable_baselines3 import SAC
+    from stable_baselines3.common.callbacks import BaseCallback
+
+    config = config or AntPolicyConfig()
+    policy_path.parent.mkdir(parents=True, exist_ok=True)
+    env = DirectionFollowingAnt()
+    partial_model, partial_buffer, partial_record = _partial_paths(policy_path)
+    if partial_model.is_file() and partial_buffer.is_file() and partial_record.is_file():
+        model = SAC.load(partial_model, env=env, device="cpu")
+        model.load_replay_buffer(partial_buffer)
+        buffer = model.replay_buffer
+        assert buffer is not None
+        last = (buffer.pos - 1) % buffer.buffer_size
+        buffer.dones[last], buffer.timeouts[last] = 1.0, 1.0  # learn() starts a new episode
+        saved = json.loads(partial_record.read_text())
+        record = AntPolicyRecord(
+            **{**saved, "evaluations": [tuple(e) for e in saved["evaluations"]]}
+        )
+    else:
+        model = SAC(
+            "MlpPolicy",
+            env,
+            learning_starts=config.learning_starts,
+            buffer_size=max(config.sac_steps, 1),
+            train_freq=config.train_freq,
+            seed=seed,
+            device="cpu",
+            verbose=0,
+        )
+        record = AntPolicyRecord(seed)
+    record.config = asdict(config)
+    start = model.num_timesteps
+    bar = tqdm(total=config.sac_steps, initial=start, desc="SAC ant", disable=not progress)
+
+    def evaluate_and_save() -> None:
+        step = model.num_timesteps
+        speed = direction_speed(model, config.eval_episodes, seed=10_000 * (seed + 1) + step)
+        record.evaluations.append((step, speed))
+        record.sac_steps = step
+        bar.set_postfix(speed=f"{speed:.2f}")
+        atomic_write(partial_model, model.save, ".zip")  # SB3 appends a missing suffix
+        atomic_write(partial_buffer, model.save_replay_buffer, ".pkl")
+        _write_record(partial_record, record)
+
+    class Checkpoints(BaseCallback):
+        def _on_step(self) -> bool:
+            bar.update(1)
+            return True
+
+        def _on_rollout_end(self) -> None:
+            # Here (not in _on_step) the step's transition is already in the buffer.
+            step = self.num_timesteps
+            if step % config.checkpoint_every == 0 and step < config.sac_steps:
+                evaluate_and_save()
+
+    if start < config.sac_steps:
+        model.learn(
+            total_timesteps=config.sac_steps - start,
+            callback=Checkpoints(),
+            reset_num_timesteps=start == 0,
+        )
+    bar.close()
+    env.close()
+    speed = direction_speed(model, config.eval_episodes, seed=10_000 * (seed + 1))
+    record.evaluations.append((model.num_timesteps, speed))
+    record.sac_steps = model.num_timesteps
+    atomic_write(policy_path, model.save, ".zip")
+    _write_record(policy_path.with_suffix(".json"), record)
+    for path in (partial_model, partial_buffer, partial_record):
+        path.unlink(missing_ok=True)
+    return record
+
+
+def load_ant_policy(policy_path: Path) -> SAC:
+    from stable_baselines3 import SAC
+
+    return SAC.load(policy_path, device="cpu")

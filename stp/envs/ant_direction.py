@@ -1,0 +1,55 @@
+"""A direction-following ant: the low-level skill AntMaze data are collected with.
+
+D4RL's collector fed its ant policy the relative waypoint rescaled to norm 10, so the
+policy only ever saw a direction; OGBench trains that skill directly. Here the ant of
+gymnasium's Ant-v4 (the body gymnasium-robotics' AntMaze-v4 uses, same XML, timestep
+0.01 x frame skip 5) is rewarded for its torso's xy velocity along a commanded unit
+direction, redrawn uniformly every `redraw_every` steps, plus Ant-v4's survive bonus and
+control cost. The policy observes the 27 body dimensions (qpos[2:15], qvel[:14]) and the
+direction.
+"""
+
+from __future__ import annotations
+
+import gymnasium as gym
+import numpy as np
+
+DIRECTION_REDRAW_STEPS = 100  # OGBench's period between commanded directions
+BODY_DIMS = 27  # qpos[2:15] + qvel[:14]: the ant without its xy position
+
+
+def direction_observation(body: np.ndarray, direction: np.ndarray) -> np.ndarray:
+    """(..., 27) body state and (..., 2) unit direction -> (..., 29) policy input."""
+    return np.concatenate([body, direction], axis=-1).astype(np.float32)
+
+
+class DirectionFollowingAnt(gym.Wrapper):
+    """Ant-v4 rewarded for moving along a commanded direction (redrawn every 100 steps)."""
+
+    def __init__(self, episode_length: int = 1000, redraw_every: int = DIRECTION_REDRAW_STEPS):
+        super().__init__(gym.make("Ant-v4", max_episode_steps=episode_length))
+        self.redraw_every = redraw_every
+        self.observation_space = gym.spaces.Box(-np.inf, np.inf, (BODY_DIMS + 2,), np.float32)
+        self.direction = np.array([1.0, 0.0])
+        self._steps = 0
+
+    def _draw_direction(self) -> None:
+        angle = self.np_random.uniform(-np.pi, np.pi)
+        self.direction = np.array([np.cos(angle), np.sin(angle)])
+
+    def reset(self, *, seed: int | None = None, options: dict | None = None):
+        body, info = self.env.reset(seed=seed, options=options)
+        self._steps = 0
+        self._draw_direction()
+        return direction_observation(body, self.direction), info
+
+    def step(self, action):
+        body, _, terminated, truncated, info = self.env.step(action)
+        velocity = np.array([info["x_velocity"], info["y_velocity"]])
+        along = float(velocity @ self.direction)
+        reward = along + info["reward_survive"] + info["reward_ctrl"]
+        info["velocity_along"] = along
+        self._steps += 1
+        if self._steps % self.redraw_every == 0:
+            self._draw_direction()
+        return direction_observation(body, self.direction), reward, terminated, truncated, info
