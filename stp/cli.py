@@ -24,6 +24,8 @@ class Generate:
     Maze2D: D4RL's waypoint controller. Locomotion: a SAC behaviour policy stopped at
     --target-score ("medium", collected by it; "medium-replay", its replay
     buffer); the policy is trained once per robot and seed and saved under behaviour/.
+    AntMaze: breadth-first-search waypoints followed by a direction-following SAC ant,
+    trained once per seed (400k steps, over an hour on one core) and saved there too.
     """
 
     task: tyro.conf.Positional[str]  # task name, e.g. maze2d-umaze or hopper-medium

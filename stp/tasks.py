@@ -29,7 +29,9 @@ class TaskSpec:
     ref_max_score: float  # D4RL reference return of an expert
     d4rl_name: str  # D4RL dataset name (file <name>.hdf5 under ~/.d4rl/datasets)
     minari_id: str | None  # Minari dataset id, when Minari hosts this dataset
-    collector: str | None  # how `stp data generate` collects its data: "waypoints", "sac", None
+    # how `stp data generate` collects its data: "waypoints" (maze2d), "sac" (locomotion),
+    # "ant-waypoints" (antmaze), None (only users' files)
+    collector: str | None
     maze: str | None = None  # maze layout name ("umaze", "medium", "large") for mazes
     discount: float = 0.99  # gamma of the critic's return-to-go target
     reward_shift: float = 0.0  # added to every reward in the critic target (mazes: -1)
@@ -58,6 +60,13 @@ def _make_maze2d(spec: TaskSpec) -> gym.Env:
     return make_maze2d_env(spec.maze, spec.episode_length)
 
 
+def _make_antmaze(spec: TaskSpec) -> gym.Env:
+    from stp.envs.antmaze import make_antmaze_env
+
+    assert spec.maze is not None
+    return make_antmaze_env(spec.maze, spec.episode_length)
+
+
 def _make_kitchen(spec: TaskSpec) -> gym.Env:
     from stp.envs.kitchen import make_kitchen_env
 
@@ -73,7 +82,7 @@ def _make_gym(spec: TaskSpec) -> gym.Env:
 
 _ENV_FACTORIES: dict[str, Callable[[TaskSpec], gym.Env]] = {
     "maze2d": _make_maze2d,
-    "antmaze": _make_gym,
+    "antmaze": _make_antmaze,
     "locomotion": _make_gym,
     "kitchen": _make_kitchen,
     "adroit": _make_gym,
@@ -116,13 +125,13 @@ def _build_registry() -> dict[str, TaskSpec]:
     for size, gym_size in (("medium", "Medium"), ("large", "Large")):
         for kind in ("play", "diverse"):
             # AntMaze-Large's C is not given in the paper; 30 is kept (see README).
+            # Evaluation: D4RL antmaze-v2's protocol on gymnasium-robotics' AntMaze-v4
+            # (envs/antmaze.py); data: generated the D4RL way (data/generate/antmaze.py).
             tasks.append(
                 TaskSpec(
                     name=f"antmaze-{size}-{kind}",
                     domain="antmaze",
-                    env_id=f"AntMaze_{gym_size}_Diverse_GR-v4"
-                    if kind == "diverse"
-                    else f"AntMaze_{gym_size}-v4",
+                    env_id=f"AntMaze_{gym_size}-v4",
                     horizon=40,
                     stride=25,
                     sampling_steps=2,
@@ -132,10 +141,17 @@ def _build_registry() -> dict[str, TaskSpec]:
                     ref_max_score=1.0,
                     d4rl_name=f"antmaze-{size}-{kind}-v2",
                     minari_id=f"D4RL/antmaze/{size}-{kind}-v1",
-                    collector=None,
+                    collector="ant-waypoints",
                     maze=size,
+                    # reward - 1 with an absorbing goal (the arrival is terminal): minus the
+                    # discounted steps to the goal, -1 / (1 - gamma) for a path that never
+                    # gets there. gamma = 0.997 keeps plans that arrive in 500 steps
+                    # (-259) apart from those that never do (-333).
+                    discount=0.997,
+                    reward_shift=-1.0,
+                    absorbing_end=True,
                     relative_xy=True,
-                    env_kwargs={"continuing_task": False},
+                    velocity_dims=tuple(range(15, 29)),  # qvel in D4RL's 29-dim layout
                 )
             )
     loco_refs = {

@@ -71,3 +71,34 @@ def test_locomotion_train_then_evaluate(tiny_hopper, tiny_config: TrainConfig):
     assert not out.with_suffix(".png").exists()  # pictures are drawn for mazes only
     returns = np.array(json.loads(out.read_text())["returns"])
     assert np.isclose(summary.score_mean, (100 * (returns + 20.272305) / 3254.572305).mean())
+
+
+def test_antmaze_train_then_evaluate(tmp_path, tiny_config: TrainConfig):
+    """antmaze-medium-diverse end to end on a tiny generated file: D4RL's 0 / 1 score."""
+    from stp.data.generate.ant_policy import AntPolicyConfig, ant_policy_path, train_ant_policy
+    from stp.data.sources import generate_dataset
+    from stp.tasks import get_task
+
+    root = tmp_path / "data"
+    sac = AntPolicyConfig(sac_steps=200, learning_starts=100, checkpoint_every=1000)
+    train_ant_policy(0, ant_policy_path(0, root), sac, progress=False)
+    task = get_task("antmaze-medium-diverse")
+    generate_dataset(task, 4000, 0, root, progress=False)  # 250 steps per env
+    config = dataclasses.replace(
+        tiny_config,
+        task=task.name,
+        steps=10,
+        horizon=None,
+        stride=None,
+        data=DataConfig(num_transitions=4000, data_dir=root),
+    )
+    run_dir = train(config, progress=False)
+    saved = read_config(run_dir)
+    assert (saved.horizon, saved.stride, saved.discount) == (40, 25, 0.997)
+    summary, out = evaluate_run(
+        run_dir, PlannerConfig(candidates=2), episodes=1, parallel=1, progress=False
+    )
+    assert out.name == "K2-C2-warm-fea5-n1-seed0.json"
+    assert summary.success_rate is not None
+    assert summary.score_mean == 100.0 * summary.success_rate
+    assert out.with_suffix(".png").is_file()

@@ -17,11 +17,13 @@ from stp.data.paths import d4rl_dataset_path, generated_dataset_path, resolve_da
 from stp.tasks import TaskSpec
 
 if TYPE_CHECKING:
+    from stp.data.generate.ant_policy import AntPolicyConfig
     from stp.data.generate.locomotion import BehaviourConfig
 
 # D4RL's dataset sizes for maze2d (the Minari regeneration used 1M for every maze).
 D4RL_MAZE2D_STEPS = {"umaze": 1_000_000, "medium": 2_000_000, "large": 4_000_000}
 D4RL_MEDIUM_STEPS = 1_000_000  # D4RL's locomotion "medium" datasets
+D4RL_ANTMAZE_STEPS = 1_000_000  # every D4RL antmaze-v2 dataset
 
 
 def is_replay_task(task: TaskSpec) -> bool:
@@ -34,6 +36,8 @@ def default_num_transitions(task: TaskSpec) -> int | None:
         return D4RL_MAZE2D_STEPS[task.maze]
     if task.collector == "sac":
         return None if is_replay_task(task) else D4RL_MEDIUM_STEPS
+    if task.collector == "ant-waypoints":
+        return D4RL_ANTMAZE_STEPS
     raise DatasetError(f"{task.name}: no generator for this task yet; pass a D4RL or Minari file")
 
 
@@ -44,8 +48,12 @@ def generate_dataset(
     data_dir: Path | None = None,
     progress: bool = True,
     behaviour: BehaviourConfig | None = None,
+    ant_policy: AntPolicyConfig | None = None,
 ) -> Path:
-    """Generate `task`'s dataset into the data directory (atomically) and return its path."""
+    """Generate `task`'s dataset into the data directory (atomically) and return its path.
+
+    `behaviour` trains locomotion's SAC policies, `ant_policy` AntMaze's low-level ant.
+    """
     if num_transitions is not None and num_transitions < 1:
         raise DatasetError(
             f"--num-transitions must be a positive number of transitions, got {num_transitions}"
@@ -53,9 +61,12 @@ def generate_dataset(
     resolve_data_dir(data_dir)  # a bad data directory is refused before minutes of work
     if task.collector == "sac":
         return _generate_locomotion(task, num_transitions, seed, data_dir, progress, behaviour)
+    if task.collector == "ant-waypoints":
+        return _generate_antmaze(task, num_transitions, seed, data_dir, progress, ant_policy)
     if task.collector != "waypoints" or task.maze is None:
         raise DatasetError(
-            f"{task.name}: `stp data generate` supports the maze2d and locomotion tasks only; "
+            f"{task.name}: `stp data generate` supports the maze2d, antmaze and locomotion "
+            "tasks only; "
             "for other tasks pass a D4RL .hdf5 with --data.path or use --data.source minari"
         )
     from stp.data.generate.maze import generate_maze2d
@@ -124,6 +135,49 @@ def _generate_locomotion(
         "seed": seed,
         "generator": f"stp SAC behaviour policy {policy_path.name} (D4RL medium)",
         "behaviour_score": locomotion.dataset_score(arrays, task),
+    }
+    return write_d4rl(
+        generated_dataset_path(task.name, num_transitions, seed, data_dir), arrays, attrs
+    )
+
+
+def _generate_antmaze(
+    task: TaskSpec,
+    num_transitions: int | None,
+    seed: int,
+    data_dir: Path | None,
+    progress: bool,
+    ant_policy_config: AntPolicyConfig | None,
+) -> Path:
+    """Collect with the saved direction-following ant (trained first if absent: long)."""
+    from stp.data.generate import ant_policy
+    from stp.data.generate.antmaze import collect_antmaze
+
+    assert task.maze is not None
+    policy_path = ant_policy.ant_policy_path(seed, resolve_data_dir(data_dir))
+    if not policy_path.is_file():
+        print(
+            f"training the low-level ant policy {policy_path} first (about 400k SAC steps, "
+            "over an hour on one CPU core; interrupt-safe: run the command again to go on)",
+            file=sys.stderr,
+        )
+        ant_policy.train_ant_policy(seed, policy_path, ant_policy_config, progress=progress)
+    num_transitions = num_transitions if num_transitions is not None else D4RL_ANTMAZE_STEPS
+    kind = task.name.rsplit("-", 1)[1]
+    arrays, success = collect_antmaze(
+        ant_policy.load_ant_policy(policy_path),
+        task.maze,
+        kind,
+        num_transitions,
+        seed,
+        task.episode_length,
+        progress=progress,
+    )
+    attrs = {
+        "task": task.name,
+        "seed": seed,
+        "generator": f"stp BFS waypoints + SAC ant {policy_path.name} (D4RL antmaze)",
+        "behaviour_success": success,  # share of episodes reaching their commanded goal
     }
     return write_d4rl(
         generated_dataset_path(task.name, num_transitions, seed, data_dir), arrays, attrs
@@ -225,6 +279,15 @@ def load_task_episodes(
     )
 
 
+def _refuse_d4rl_antmaze(task: TaskSpec, path: Path) -> None:
+    raise DatasetError(
+        f"{path}: D4RL's antmaze data were recorded under D4RL's ant physics (timestep "
+        "0.02, gear 30, mirrored maze frame), which gymnasium-robotics' AntMaze does not "
+        f"replay; train on generated data (`stp data generate {task.name}`) or Minari's "
+        "(--data.source minari)"
+    )
+
+
 def _load_episodes(
     task: TaskSpec,
     source: str,
@@ -240,6 +303,8 @@ def _load_episodes(
         check_file_task(task, attrs, str(path))
         if task.domain == "maze2d" and "generator" not in attrs:
             episodes = _to_pointmaze_task(task, episodes, from_d4rl_frame=True)
+        if task.domain == "antmaze" and "generator" not in attrs:
+            _refuse_d4rl_antmaze(task, path)
         return episodes, True
     if source == "generated":
         n, file = generated_file(task, num_transitions, seed, data_dir)
@@ -253,6 +318,8 @@ def _load_episodes(
         check_file_task(task, read_d4rl_attrs(file), str(file))
         return load_d4rl(file), True
     if source == "d4rl":
+        if task.domain == "antmaze":
+            _refuse_d4rl_antmaze(task, d4rl_dataset_path(task.d4rl_name))
         episodes = load_d4rl(d4rl_dataset_path(task.d4rl_name))
         if task.domain == "maze2d":
             episodes = _to_pointmaze_task(task, episodes, from_d4rl_frame=True)

@@ -31,15 +31,18 @@ SEGMENT_POINTS = 4
 
 @dataclass(frozen=True)
 class MazeLayout:
-    """A maze's wall map (1 = wall) and D4RL evaluation goal cell, in PointMaze's frame.
+    """A maze's wall map (1 = wall) and D4RL evaluation goal cell, in gymnasium-robotics' frame.
 
-    Cell (row, col) has its centre at x = col + 0.5 - W/2, y = H/2 - 0.5 - row (unit
-    cells), exactly as `gymnasium_robotics.envs.maze.maze_v4.Maze.cell_rowcol_to_xy`.
+    Cell (row, col) has its centre at x = (col + 0.5 - W/2) s, y = (H/2 - 0.5 - row) s
+    for cells of size s (1 in PointMaze, 4 in AntMaze), exactly as
+    `gymnasium_robotics.envs.maze.maze_v4.Maze.cell_rowcol_to_xy`.
     """
 
     name: str
     wall_map: tuple[tuple[int, ...], ...]
     goal_cell: tuple[int, int]
+    cell_size: float = 1.0  # side of one cell (maze_size_scaling)
+    agent_radius: float = AGENT_RADIUS  # the feasibility check's disc around the agent's xy
 
     @cached_property
     def walls(self) -> np.ndarray:
@@ -59,11 +62,11 @@ class MazeLayout:
         cells = np.asarray(cells, dtype=np.float64)
         x = cells[..., 1] + 0.5 - self.cols / 2
         y = self.rows / 2 - 0.5 - cells[..., 0]
-        return np.stack([x, y], axis=-1)
+        return np.stack([x, y], axis=-1) * self.cell_size
 
     def xy_to_cell(self, xy: np.ndarray) -> np.ndarray:
         """(..., 2) xy -> (..., 2) integer (row, col); may fall outside the map."""
-        xy = np.asarray(xy, dtype=np.float64)
+        xy = np.asarray(xy, dtype=np.float64) / self.cell_size
         row = np.floor(self.rows / 2 - xy[..., 1]).astype(np.int64)
         col = np.floor(xy[..., 0] + self.cols / 2).astype(np.int64)
         return np.stack([row, col], axis=-1)
@@ -87,7 +90,8 @@ class MazeLayout:
 
     def extent(self) -> tuple[float, float, float, float]:
         """(left, right, bottom, top) of the whole map in xy, for plotting."""
-        return (-self.cols / 2, self.cols / 2, -self.rows / 2, self.rows / 2)
+        half_w, half_h = self.cols / 2 * self.cell_size, self.rows / 2 * self.cell_size
+        return (-half_w, half_w, -half_h, half_h)
 
 
 def _layout(name: str, wall_map: list[list[int]], goal_cell: tuple[int, int]) -> MazeLayout:
@@ -111,8 +115,8 @@ def goal_reward(layout: MazeLayout, xy: np.ndarray) -> np.ndarray:
 def disc_in_wall(layout: MazeLayout, xy: np.ndarray, radius: float) -> np.ndarray:
     """(..., 2) -> (...) bool: a disc of `radius` around xy overlaps a wall (or leaves the map).
 
-    Checked at the centre and eight points on the disc's edge, which is exact for the
-    unit wall cells of these mazes but for a corner sliver under 0.08 * radius deep.
+    Checked at the centre and eight points on the disc's edge, which is exact for wall
+    cells wider than the disc but for a corner sliver under 0.08 * radius deep.
     """
     angles = np.arange(8) * (np.pi / 4)
     offsets = radius * np.stack([np.cos(angles), np.sin(angles)], axis=-1)  # (8, 2)
@@ -145,7 +149,7 @@ def feasibility_penalty(layout: MazeLayout, xy: np.ndarray, mode: str = "any") -
         return layout.in_wall(xy).sum(axis=-1).astype(np.float64)
     if mode not in ("any", "prefix"):
         raise ValueError(f"unknown feasibility mode {mode!r}; use any, prefix or count")
-    hits = disc_in_wall(layout, plan_path_points(xy), AGENT_RADIUS)  # (..., points)
+    hits = disc_in_wall(layout, plan_path_points(xy), layout.agent_radius)  # (..., points)
     touches = hits.any(axis=-1)
     if mode == "any":
         return touches.astype(np.float64)

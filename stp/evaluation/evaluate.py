@@ -10,7 +10,7 @@ from collections.abc import Callable
 from pathlib import Path
 
 from stp.atomic import atomic_write
-from stp.envs.maze import MAZE_LAYOUTS
+from stp.envs.layouts import task_layout
 from stp.envs.rollout import rollout
 from stp.evaluation.plots import plot_rollouts
 from stp.evaluation.scores import (
@@ -95,9 +95,10 @@ def evaluate_run(
         "environments_per_call": min(parallel, episodes),
     }
     atomic_write(out, lambda tmp: tmp.write_text(json.dumps(payload, indent=2) + "\n"))
-    if plot and run.task.domain == "maze2d" and run.task.maze:
+    layout = task_layout(run.task)
+    if plot and layout is not None:
         plot_rollouts(
-            MAZE_LAYOUTS[run.task.maze],
+            layout,
             result.paths,
             result.recorded,
             plot_title(run.task.name, label, summary),

@@ -20,7 +20,8 @@ from typing import Literal
 import numpy as np
 import torch
 
-from stp.envs.maze import MAZE_LAYOUTS, feasibility_penalty
+from stp.envs.layouts import task_layout
+from stp.envs.maze import feasibility_penalty
 from stp.planning.sampler import sample_plans, warm_start
 from stp.tasks import TaskSpec
 from stp.training.run_dir import TrainedRun
@@ -126,7 +127,7 @@ class STPPlanner:
                 "steps are taken as flow-matching (d = 0) Euler steps",
                 file=sys.stderr,
             )
-        layout = MAZE_LAYOUTS.get(run.task.maze or "") if run.task.domain == "maze2d" else None
+        layout = task_layout(run.task)
         self.layout = layout if config.feasibility else None
         self.action_low = torch.as_tensor(action_low, dtype=torch.float32)
         self.action_high = torch.as_tensor(action_high, dtype=torch.float32)

@@ -1,0 +1,138 @@
+"""AntMaze data are collected the D4RL way and relabelled against the evaluation goal."""
+
+from __future__ import annotations
+
+from pathlib import Path
+
+import numpy as np
+import pytest
+
+from stp.data.d4rl import read_d4rl_arrays
+from stp.data.episodes import DatasetError
+from stp.data.generate.ant_policy import (
+    AntPolicyConfig,
+    ant_policy_path,
+    load_ant_policy,
+    train_ant_policy,
+)
+from stp.data.generate.antmaze import (
+    BFSWaypoints,
+    collect_antmaze,
+    commanded_goal_success,
+    goal_cells,
+)
+from stp.data.sources import generate_dataset, load_task_episodes
+from stp.envs.antmaze import ANTMAZE_LAYOUTS, PLAY_GOAL_CELLS, mean_goal_xy
+from stp.tasks import get_task
+
+TINY_SAC = AntPolicyConfig(sac_steps=200, learning_starts=100, checkpoint_every=100)
+
+
+@pytest.fixture(scope="module")
+def ant_data_dir(tmp_path_factory: pytest.TempPathFactory) -> Path:
+    root = tmp_path_factory.mktemp("stp-ant")
+    train_ant_policy(0, ant_policy_path(0, root), TINY_SAC, progress=False)
+    return root
+
+
+def test_ant_policy_resumes_after_a_kill(tmp_path: Path, monkeypatch: pytest.MonkeyPatch):
+    from stp.data.generate import ant_policy
+
+    path = ant_policy_path(0, tmp_path)
+    config = AntPolicyConfig(sac_steps=200, learning_starts=50, checkpoint_every=100)
+    write_record = ant_policy._write_record
+
+    def killed_after_first_checkpoint(target: Path, record) -> None:
+        write_record(target, record)
+        raise KeyboardInterrupt
+
+    monkeypatch.setattr(ant_policy, "_write_record", killed_after_first_checkpoint)
+    with pytest.raises(KeyboardInterrupt):
+        train_ant_policy(0, path, config, progress=False)
+    assert not path.exists() and path.with_name(f"{path.stem}.partial.zip").is_file()
+    monkeypatch.setattr(ant_policy, "_write_record", write_record)
+    record = train_ant_policy(0, path, config, progress=False)
+    assert record.sac_steps == 200  # continued from step 100, not restarted
+    assert [step for step, _ in record.evaluations] == [100, 200]
+    assert load_ant_policy(path).num_timesteps == 200
+    assert not path.with_name(f"{path.stem}.partial.zip").exists()
+
+
+def test_waypoints_follow_a_shortest_grid_path():
+    layout = ANTMAZE_LAYOUTS["medium"]
+    navigator = BFSWaypoints(layout, np.random.default_rng(0))
+    goal_cell = (6, 6)
+    goal_xy = layout.cell_center(np.array(goal_cell))
+    start = layout.cell_center(np.array((1, 1)))
+    waypoint = navigator.waypoint(start, goal_cell, goal_xy)
+    # From (1, 1) the shortest path to (6, 6) leaves through (2, 1) or (1, 2).
+    assert tuple(layout.xy_to_cell(waypoint)) in {(2, 1), (1, 2)}
+    assert np.array_equal(navigator.waypoint(goal_xy + 0.3, goal_cell, goal_xy), goal_xy)
+
+
+def test_play_goals_are_d4rl_hand_picked_cells_and_diverse_any_free_cell():
+    assert goal_cells("medium", "play") == list(PLAY_GOAL_CELLS["medium"])
+    assert len(goal_cells("large", "diverse")) == int((~ANTMAZE_LAYOUTS["large"].walls).sum())
+    with pytest.raises(ValueError, match="play or diverse"):
+        goal_cells("medium", "mixed")
+
+
+def test_commanded_goal_success_counts_episodes_that_reach_their_goal():
+    goals = np.zeros((6, 2))
+    xy = np.array([[3, 0], [0.2, 0], [3, 0], [3, 0], [3, 0], [0.4, 0.1]])
+    ends = np.array([False, True, False, True, False, True])
+    assert commanded_goal_success(xy, goals, ends) == pytest.approx(2 / 3)
+
+
+def test_collected_file_has_d4rl_layout_and_rewards_at_the_evaluation_goal(ant_data_dir: Path):
+    task = get_task("antmaze-medium-play")
+    path = generate_dataset(task, 1200, 0, ant_data_dir, progress=False)
+    arrays, attrs = read_d4rl_arrays(path)
+    assert arrays["observations"].shape == (1200, 29)
+    assert arrays["actions"].shape == (1200, 8)
+    for key in ("infos/goal", "infos/qpos", "infos/qvel", "next_observations"):
+        assert key in arrays
+    np.testing.assert_allclose(arrays["observations"][:, :15], arrays["infos/qpos"][:, :15])
+    assert attrs["task"] == task.name and 0.0 <= attrs["behaviour_success"] <= 1.0
+    distance = np.linalg.norm(
+        arrays["next_observations"][:, :2] - mean_goal_xy(ANTMAZE_LAYOUTS["medium"]), axis=1
+    )
+    np.testing.assert_array_equal(arrays["rewards"] > 0, distance <= 0.5)
+    np.testing.assert_array_equal(arrays["terminals"], arrays["rewards"] > 0)
+    # Commanded goals are play goal cells; actions stay in the box after the noise.
+    cells = {tuple(c) for c in ANTMAZE_LAYOUTS["medium"].xy_to_cell(arrays["infos/goal"])}
+    assert cells <= set(PLAY_GOAL_CELLS["medium"])
+    assert np.abs(arrays["actions"]).max() <= 1.0
+    episodes = load_task_episodes(task, data_dir=ant_data_dir, num_transitions=1200)
+    assert episodes.obs_dim == 29
+
+
+def test_episodes_stay_whole_within_each_environment_stream(ant_data_dir: Path):
+    policy = load_ant_policy(ant_policy_path(0, ant_data_dir))
+    arrays, _ = collect_antmaze(policy, "medium", "diverse", 600, 1, episode_length=100,
+                                num_envs=3, progress=False)  # fmt: skip
+    ends = arrays["timeouts"] | arrays["terminals"]
+    # Consecutive steps of one episode are consecutive in time: each next observation
+    # is the following step's observation, except across an episode's end.
+    follows = np.all(arrays["next_observations"][:-1] == arrays["observations"][1:], axis=1)
+    assert np.all(follows | ends[:-1])
+    assert arrays["timeouts"][199] and arrays["timeouts"][399]  # each stream's cut end
+
+
+def test_d4rl_antmaze_files_are_refused_in_one_line(tmp_path: Path):
+    from stp.data.d4rl import write_d4rl
+
+    n = 50
+    path = write_d4rl(
+        tmp_path / "antmaze-medium-play-v2.hdf5",
+        {
+            "observations": np.zeros((n, 29), np.float32),
+            "actions": np.zeros((n, 8), np.float32),
+            "rewards": np.zeros(n, np.float32),
+            "terminals": np.zeros(n, bool),
+            "timeouts": np.zeros(n, bool),
+        },
+    )
+    with pytest.raises(DatasetError, match="D4RL's ant physics") as error:
+        load_task_episodes(get_task("antmaze-medium-play"), path=path)
+    assert "\n" not in str(error.value) and str(path) in str(error.value)
