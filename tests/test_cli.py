@@ -29,7 +29,7 @@ def test_tasks_prints_the_registry(capsys):
     "argv, message",
     [
         (["data", "generate", "maze2d-nowhere"], "unknown task 'maze2d-nowhere'"),
-        (["data", "generate", "kitchen-mixed"], "maze2d and locomotion tasks only"),
+        (["data", "generate", "kitchen-mixed"], "maze2d, antmaze and locomotion"),
         (["evaluate", "/nonexistent/run"], "not a run directory"),
     ],
 )
