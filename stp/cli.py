@@ -165,7 +165,7 @@ def run_command(
     config = resolve_config(config)
     resume = resumes(config)  # checked before minutes of data generation
     data = config.data
-    if data.source == "generated" and data.path is None:
+    if data.source == "generated" and data.path is None and data.minari_id is None:
         generate_if_missing(get_task(config.task), data.num_transitions, data.seed, data.data_dir)
     generated = time.perf_counter()
     run_dir = train(config, resume=resume)

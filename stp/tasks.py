@@ -12,6 +12,8 @@ from dataclasses import dataclass, field
 
 import gymnasium as gym
 
+D4RL_URL = "http://rail.eecs.berkeley.edu/datasets/offline_rl"  # D4RL's dataset server
+
 
 @dataclass(frozen=True)
 class TaskSpec:
@@ -32,6 +34,8 @@ class TaskSpec:
     # how `stp data generate` collects its data: "waypoints" (maze2d), "sac" (locomotion),
     # "ant-waypoints" (antmaze), None (only users' files)
     collector: str | None
+    # D4RL's download URL; D4RL caches the file under its last part (see data/paths.py).
+    d4rl_url: str | None = None
     maze: str | None = None  # maze layout name ("umaze", "medium", "large") for mazes
     discount: float = 0.99  # gamma of the critic's return-to-go target
     reward_shift: float = 0.0  # added to every reward in the critic target (mazes: -1)
@@ -176,6 +180,7 @@ def _build_registry() -> dict[str, TaskSpec]:
                     d4rl_name=f"{robot}-{kind}-v2",
                     minari_id=f"mujoco/{robot}/medium-v0" if kind == "medium" else None,
                     collector="sac",
+                    d4rl_url=f"{D4RL_URL}/gym_mujoco_v2/{robot}_{kind.replace('-', '_')}-v2.hdf5",
                     # Critic target of Diffusion Veteran's locomotion pipeline, the planner
                     # whose H / M table STP uses: gamma 0.997 and -100 on falling.
                     discount=0.997,
@@ -186,12 +191,18 @@ def _build_registry() -> dict[str, TaskSpec]:
                 )
             )
     # D4RL: kitchen-mixed is KitchenMicrowaveKettleBottomBurnerLightV0, kitchen-partial
-    # KitchenMicrowaveKettleLightSliderV0.
+    # KitchenMicrowaveKettleLightSliderV0 (targets, and the file D4RL downloads).
     kitchen_tasks = {
-        "mixed": ["microwave", "kettle", "bottom burner", "light switch"],
-        "partial": ["microwave", "kettle", "light switch", "slide cabinet"],
+        "mixed": (
+            ["microwave", "kettle", "bottom burner", "light switch"],
+            "kitchen_microwave_kettle_bottomburner_light-v0.hdf5",
+        ),
+        "partial": (
+            ["microwave", "kettle", "light switch", "slide cabinet"],
+            "kitchen_microwave_kettle_light_slider-v0.hdf5",
+        ),
     }
-    for kind, kitchen_goal in kitchen_tasks.items():
+    for kind, (kitchen_goal, d4rl_file) in kitchen_tasks.items():
         tasks.append(
             TaskSpec(
                 name=f"kitchen-{kind}",
@@ -206,7 +217,9 @@ def _build_registry() -> dict[str, TaskSpec]:
                 ref_max_score=4.0,
                 d4rl_name=f"kitchen-{kind}-v0",
                 minari_id=f"D4RL/kitchen/{kind}-v2",
-                collector=None,
+                collector=None,  # human demonstrations: read D4RL's or Minari's data
+                d4rl_url=f"{D4RL_URL}/kitchen/{d4rl_file}",
+                # The four targets; envs/kitchen.py adds D4RL's episode rules.
                 env_kwargs={"tasks_to_complete": kitchen_goal},
                 # FrankaKitchen-v1 reports completed subtasks, not info["success"].
                 reports_success=False,
@@ -233,7 +246,8 @@ def _build_registry() -> dict[str, TaskSpec]:
                 ref_max_score=hi,
                 d4rl_name=f"{tool}-expert-v1",
                 minari_id=f"D4RL/{tool}/expert-v2",
-                collector=None,
+                collector=None,  # DAPG experts: read D4RL's or Minari's data
+                d4rl_url=f"{D4RL_URL}/hand_dapg_v1/{tool}-expert-v1.hdf5",
             )
         )
     return {task.name: task for task in tasks}

@@ -75,3 +75,11 @@ def tiny_config(tiny_data_dir: Path, tmp_path: Path) -> TrainConfig:
         data=DataConfig(num_transitions=TINY_STEPS, data_dir=tiny_data_dir),
         model=ModelConfig(hidden=16, depth=1, heads=2, critic_hidden=32, id_hidden=32),
     )
+
+
+@pytest.fixture(scope="session")
+def user_data(tmp_path_factory: pytest.TempPathFactory):
+    """Kitchen and Adroit data in D4RL's and Minari's layouts (tests/user_formats.py)."""
+    from user_formats import build_user_data
+
+    return build_user_data(tmp_path_factory.mktemp("user-data"))

@@ -33,7 +33,12 @@ def generated_dataset_path(
     return resolve_data_dir(data_dir) / f"{task_name}{size}-seed{seed}.hdf5"
 
 
-def d4rl_dataset_path(d4rl_name: str) -> Path:
-    """Where D4RL caches its downloads: `$D4RL_DATASET_DIR` or ~/.d4rl/datasets."""
+def d4rl_dataset_path(d4rl_name: str, url: str | None = None) -> Path:
+    """Where D4RL caches a download: `$D4RL_DATASET_DIR` or ~/.d4rl/datasets.
+
+    D4RL names the file after its URL's last part (which differs from the dataset name
+    for kitchen and locomotion, e.g. hopper_medium-v2.hdf5), else `<d4rl_name>.hdf5`.
+    """
     root = os.environ.get("D4RL_DATASET_DIR") or Path.home() / ".d4rl" / "datasets"
-    return Path(root).expanduser() / f"{d4rl_name}.hdf5"
+    name = url.rsplit("/", 1)[-1] if url else f"{d4rl_name}.hdf5"
+    return Path(root).expanduser() / name

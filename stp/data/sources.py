@@ -38,7 +38,31 @@ def default_num_transitions(task: TaskSpec) -> int | None:
         return None if is_replay_task(task) else D4RL_MEDIUM_STEPS
     if task.collector == "ant-waypoints":
         return D4RL_ANTMAZE_STEPS
-    raise DatasetError(f"{task.name}: no generator for this task yet; pass a D4RL or Minari file")
+    raise DatasetError(f"{task.name}: its data cannot be generated here; {read_instead(task)}")
+
+
+def read_instead(task: TaskSpec) -> str:
+    """How to train `task` on D4RL's or Minari's data instead of generated data."""
+    advice = (
+        f"train on D4RL's file with --data.source d4rl "
+        f"({d4rl_dataset_path(task.d4rl_name, task.d4rl_url)}) or --data.path FILE"
+    )
+    if task.minari_id is not None:
+        advice += f", or on Minari's with --data.source minari ({task.minari_id})"
+    return advice
+
+
+def missing_d4rl_file(task: TaskSpec, file: Path) -> DatasetError:
+    """One line naming D4RL's file of `task`, where it goes and how to fetch it."""
+    fetch = (
+        f"on a connected machine fetch it with `wget -P {file.parent} {task.d4rl_url}`"
+        if task.d4rl_url
+        else f"copy D4RL's {file.name} there"
+    )
+    return DatasetError(
+        f"{file}: no such file (D4RL's {task.d4rl_name} for {task.name}); {fetch}, set "
+        "D4RL_DATASET_DIR to the folder that holds it, or pass --data.path FILE"
+    )
 
 
 def generate_dataset(
@@ -256,15 +280,29 @@ def load_task_episodes(
     num_transitions: int | None = None,
     seed: int = 0,
     maze_paths: str = "goal",
+    minari_id: str | None = None,
 ) -> Episodes:
-    """The episodes `task` trains on, from `path` if given, else from `source`.
+    """The episodes `task` trains on: from `path` or the Minari dataset `minari_id` if
+    given, else from `source` (with the task's own D4RL file or Minari id).
 
     A maze2d file that is not one of ours (no `generator` attribute) is taken to be
     D4RL's and converted to PointMaze's frame. Maze episodes are then cut into
     goal-directed paths (`maze_paths="goal"`, see data/maze_paths.py) or kept as the
-    controller's arrival-to-arrival episodes (`"arrivals"`).
+    controller's arrival-to-arrival episodes (`"arrivals"`). Kitchen data become the
+    30-dim state with D4RL's rewards (data/kitchen.py).
     """
-    episodes, continuous = _load_episodes(task, source, path, data_dir, num_transitions, seed)
+    if path is not None and minari_id is not None:
+        raise DatasetError(
+            f"both --data.path {path} and --data.minari-id {minari_id} name a dataset; "
+            "pass one of them"
+        )
+    episodes, continuous = _load_episodes(
+        task, source, path, data_dir, num_transitions, seed, minari_id
+    )
+    if task.domain == "kitchen":
+        from stp.data.kitchen import kitchen_task_episodes
+
+        return kitchen_task_episodes(task, episodes)
     if task.domain != "maze2d" or maze_paths == "arrivals":
         return episodes
     if maze_paths != "goal":
@@ -295,6 +333,7 @@ def _load_episodes(
     data_dir: Path | None,
     num_transitions: int | None,
     seed: int,
+    minari_id: str | None = None,
 ) -> tuple[Episodes, bool]:
     """The file's episodes, and whether they form one stream (D4RL-style maze files)."""
     if path is not None:
@@ -306,6 +345,8 @@ def _load_episodes(
         if task.domain == "antmaze" and "generator" not in attrs:
             _refuse_d4rl_antmaze(task, path)
         return episodes, True
+    if minari_id is not None:
+        source = "minari"  # a named Minari dataset overrides the source
     if source == "generated":
         n, file = generated_file(task, num_transitions, seed, data_dir)
         if not file.is_file():
@@ -318,18 +359,25 @@ def _load_episodes(
         check_file_task(task, read_d4rl_attrs(file), str(file))
         return load_d4rl(file), True
     if source == "d4rl":
+        file = d4rl_dataset_path(task.d4rl_name, task.d4rl_url)
         if task.domain == "antmaze":
-            _refuse_d4rl_antmaze(task, d4rl_dataset_path(task.d4rl_name))
-        episodes = load_d4rl(d4rl_dataset_path(task.d4rl_name))
+            _refuse_d4rl_antmaze(task, file)
+        if not file.is_file():
+            raise missing_d4rl_file(task, file)
+        episodes = load_d4rl(file)
         if task.domain == "maze2d":
             episodes = _to_pointmaze_task(task, episodes, from_d4rl_frame=True)
         return episodes, True
     if source == "minari":
         from stp.data.minari import load_minari
 
-        if task.minari_id is None:
-            raise DatasetError(f"{task.name}: Minari hosts no such dataset; use --data.path")
-        episodes = load_minari(task.minari_id)
+        dataset_id = minari_id or task.minari_id
+        if dataset_id is None:
+            raise DatasetError(
+                f"{task.name}: Minari hosts no such dataset; name a local one with "
+                "--data.minari-id ID, or pass a D4RL file with --data.path"
+            )
+        episodes = load_minari(dataset_id)
         if task.domain == "maze2d":
             episodes = _to_pointmaze_task(task, episodes, from_d4rl_frame=False)
         return episodes, False

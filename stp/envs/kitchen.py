@@ -1,10 +1,24 @@
-"""FrankaKitchen (gymnasium-robotics) with flat D4RL-style observations.
+"""FrankaKitchen (gymnasium-robotics) as D4RL's kitchen: 30-dim states, D4RL's episodes.
+
+State. D4RL's kitchen files observe 60 dims: robot joint positions (9), object positions
+(21) and a 30-dim goal vector that is constant within a task; they record no velocities.
+FrankaKitchen-v1 observes 59: robot positions (9), robot velocities (9), object
+positions (21), object velocities (20). The only state all three sources (D4RL files,
+Minari datasets, the live environment) can give is the positions, so that is the state
+planned over: robot (9) ++ objects (21), `KITCHEN_STATE_DIM` = 30. It is laid out like
+the simulator's qpos, so FrankaKitchen's own task indices (`OBS_ELEMENT_INDICES`)
+address it. The goal vector is dropped: it is the same in every state of a task.
+
+Episodes follow D4RL's evaluation: 280 steps; a target task scores 1 on the step it is
+completed and is then removed; the episode ends when all four are done. The return is
+the number of tasks completed (0..4), so the normalised score is 25 x tasks.
+`satisfied_task_count` is D4RL's Markovian dataset reward instead: the number of target
+tasks satisfied in a state, judged with FrankaKitchen's goals and threshold.
 
 Under mujoco >= 3.14, `model.jnt_type[i]` is an np.int32 that `x in (mjtJoint...)` no
 longer matches, so gymnasium-robotics 1.4's `mujoco_utils.{get,set}_joint_{qpos,qvel}`
 fail an assertion and FrankaKitchen-v1 cannot even be made. Importing this module
 replaces those four functions with copies that cast the joint type with `int()`.
-`make_kitchen_env` also flattens the dict observation to its 59-dim "observation" entry.
 """
 
 from __future__ import annotations
@@ -14,7 +28,19 @@ from typing import Any
 import gymnasium as gym
 import mujoco
 import numpy as np
+from gymnasium_robotics.envs.franka_kitchen.kitchen_env import (
+    BONUS_THRESH,
+    OBS_ELEMENT_GOALS,
+    OBS_ELEMENT_INDICES,
+)
 from gymnasium_robotics.utils import mujoco_utils
+
+KITCHEN_STATE_DIM = 30  # robot joint positions (9) + object positions (21)
+FRANKA_OBS_DIM = 59  # FrankaKitchen-v1's "observation": positions and velocities
+FRANKA_ROBOT_POSITIONS = slice(0, 9)  # in FrankaKitchen-v1's observation
+FRANKA_OBJECT_POSITIONS = slice(18, 39)  # after the robot's 9 velocities
+# D4RL's evaluation protocol (FrankaKitchen-v1's defaults, spelled out so they stay).
+D4RL_EPISODE_RULES = {"remove_task_when_completed": True, "terminate_on_tasks_completed": True}
 
 _PATCH_MARK = "_stp_joint_type_patch"
 
@@ -82,29 +108,47 @@ def patch_mujoco_utils() -> None:
 patch_mujoco_utils()
 
 
-def flatten_kitchen_obs(obs: dict[str, Any]) -> np.ndarray:
-    """The 59-dim robot + object state (qpos, qvel) of a FrankaKitchen dict observation."""
-    return np.array(obs["observation"], dtype=np.float64)  # a copy: the env reuses its buffer
+def kitchen_state(observation: np.ndarray) -> np.ndarray:
+    """FrankaKitchen-v1's 59-dim observations (..., 59) -> the 30-dim states (..., 30)."""
+    observation = np.asarray(observation)
+    return np.concatenate(
+        [observation[..., FRANKA_ROBOT_POSITIONS], observation[..., FRANKA_OBJECT_POSITIONS]],
+        axis=-1,
+    )
 
 
-class FlatKitchenObservation(gym.ObservationWrapper):
-    """Replaces FrankaKitchen's dict observation by `flatten_kitchen_obs`."""
+def satisfied_task_count(states: np.ndarray, tasks: list[str]) -> np.ndarray:
+    """D4RL's kitchen reward per state (..., 30): how many of `tasks` are within reach.
+
+    A task is satisfied when its elements lie within FrankaKitchen's `BONUS_THRESH`
+    (Euclidean) of their goal, as both FrankaKitchen-v1 and D4RL judge completion.
+    """
+    states = np.asarray(states)
+    count = np.zeros(states.shape[:-1], dtype=np.float32)
+    for task in tasks:
+        distance = np.linalg.norm(
+            states[..., OBS_ELEMENT_INDICES[task]] - OBS_ELEMENT_GOALS[task], axis=-1
+        )
+        count += distance < BONUS_THRESH
+    return count
+
+
+class KitchenStateObservation(gym.ObservationWrapper):
+    """Replaces FrankaKitchen's dict observation by its 30-dim state (`kitchen_state`)."""
 
     def __init__(self, env: gym.Env):
         super().__init__(env)
-        space = env.observation_space["observation"]
         self.observation_space = gym.spaces.Box(
-            low=space.low.astype(np.float64),
-            high=space.high.astype(np.float64),
-            dtype=np.float64,
+            -np.inf, np.inf, shape=(KITCHEN_STATE_DIM,), dtype=np.float64
         )
 
     def observation(self, observation: dict[str, Any]) -> np.ndarray:
-        return flatten_kitchen_obs(observation)
+        # A copy (float64): the environment reuses its observation buffers.
+        return kitchen_state(np.array(observation["observation"], dtype=np.float64))
 
 
 def make_kitchen_env(env_id: str, episode_length: int, **env_kwargs: Any) -> gym.Env:
-    """FrankaKitchen `env_id`, truncated at `episode_length`, with flat observations."""
+    """FrankaKitchen `env_id` with D4RL's episode rules, truncated at `episode_length`."""
     import gymnasium_robotics
 
     gym.register_envs(gymnasium_robotics)
@@ -112,8 +156,8 @@ def make_kitchen_env(env_id: str, episode_length: int, **env_kwargs: Any) -> gym
         env_id,
         max_episode_steps=episode_length,
         # The checker only warns that KitchenEnv reuses its observation arrays between
-        # calls; FlatKitchenObservation hands out copies.
+        # calls; KitchenStateObservation hands out copies.
         disable_env_checker=True,
-        **env_kwargs,
+        **{**D4RL_EPISODE_RULES, **env_kwargs},
     )
-    return FlatKitchenObservation(env)
+    return KitchenStateObservation(env)

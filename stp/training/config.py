@@ -19,6 +19,9 @@ from stp.tasks import get_task
 class DataConfig:
     source: Literal["generated", "d4rl", "minari"] = "generated"  # where the episodes come from
     path: Path | None = None  # explicit dataset file (D4RL layout); overrides `source`
+    # A local Minari dataset to read, e.g. D4RL/kitchen/mixed-v2 (default with
+    # `source` minari: the task's); overrides `source`.
+    minari_id: str | None = None
     # Where generated data live (default $STP_DATA_DIR or ~/.cache/stp).
     data_dir: Path | None = None
     # Transitions to generate (default: D4RL's size for the task).

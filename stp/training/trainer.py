@@ -93,6 +93,7 @@ def _train(
         num_transitions=config.data.num_transitions,
         seed=config.data.seed,
         maze_paths=config.data.maze_paths,
+        minari_id=config.data.minari_id,
     )
     check_task_dimensions(task, episodes)
     check_windows(episodes, config.horizon, config.stride)  # type: ignore[arg-type]

@@ -1,0 +1,306 @@
+"""Tiny Kitchen and Adroit datasets in exactly the layouts users have, made by code.
+
+D4RL files carry the keys, dtypes, dimensions and attributes D4RL ships (its kitchen
+and hand_dapg generation scripts); Minari datasets are written by Minari's own storage
+code (`create_dataset_from_buffers`, which `DataCollector.create_dataset` also ends in;
+the collector itself needs jax, not installed here) from episodes of the real
+environments, made as Minari made `D4RL/kitchen/*-v2` and `D4RL/<tool>/expert-v2`.
+Actions are random; kitchen episodes move some target objects onto their goals midway
+(`place_on_goal`), so rewards are not all zero.
+"""
+
+from __future__ import annotations
+
+import warnings
+from dataclasses import dataclass, field
+from pathlib import Path
+
+import gymnasium as gym
+import h5py
+import numpy as np
+import pytest
+
+from stp.envs.kitchen import OBS_ELEMENT_GOALS, OBS_ELEMENT_INDICES, kitchen_state
+from stp.tasks import get_task
+
+KITCHEN_LENGTHS = (40, 48)  # H = 32, M = 4 needs 32 steps (a quarter of a plan)
+ADROIT_LENGTHS = (36, 30)  # H = 32, M = 2 needs 16
+KITCHEN_PLACED = {10: "microwave", 25: "light switch"}  # step -> target put on its goal
+# Minari replayed D4RL's kitchen demonstrations with these settings (its metadata).
+MINARI_KITCHEN_KWARGS = {"remove_task_when_completed": False, "max_episode_steps": 450}
+
+
+@dataclass(frozen=True)
+class KitchenEpisode:
+    observations: np.ndarray  # (T + 1, 59) FrankaKitchen-v1 observations
+    actions: np.ndarray  # (T, 9)
+    rewards: np.ndarray  # (T,) as the environment returned them
+    dicts: list[dict]  # the T + 1 raw dict observations (for Minari)
+
+
+def place_on_goal(env: gym.Env, target: str) -> None:
+    """Move `target`'s joints onto FrankaKitchen's goal for it, at rest."""
+    kitchen = env.unwrapped
+    qpos, qvel = kitchen.data.qpos.copy(), kitchen.data.qvel.copy()
+    qpos[OBS_ELEMENT_INDICES[target]] = OBS_ELEMENT_GOALS[target]
+    kitchen.robot_env.set_state(qpos, np.zeros_like(qvel))
+
+
+def kitchen_rollouts(targets: list[str], seed: int = 0) -> list[KitchenEpisode]:
+    """Random-action FrankaKitchen-v1 episodes as Minari recorded them (no task removal)."""
+    import stp.envs.kitchen  # noqa: F401  (the mujoco patch FrankaKitchen needs)
+
+    env = gym.make(
+        "FrankaKitchen-v1",
+        tasks_to_complete=targets,
+        disable_env_checker=True,
+        **MINARI_KITCHEN_KWARGS,
+    )
+    episodes = []
+    for i, length in enumerate(KITCHEN_LENGTHS):
+        obs, _ = env.reset(seed=seed + i)
+        env.action_space.seed(seed + i)
+        dicts, actions, rewards = [obs], [], []
+        for t in range(length):
+            if KITCHEN_PLACED.get(t) in targets:
+                place_on_goal(env, KITCHEN_PLACED[t])
+            action = env.action_space.sample()
+            obs, reward, _, _, _ = env.step(action)
+            dicts.append(obs)
+            actions.append(action)
+            rewards.append(reward)
+        episodes.append(
+            KitchenEpisode(
+                observations=np.stack([np.array(d["observation"]) for d in dicts]),
+                actions=np.array(actions),
+                rewards=np.array(rewards),
+                dicts=[_copy_nested(d) for d in dicts],
+            )
+        )
+    env.close()
+    return episodes
+
+
+def _copy_nested(obs: dict) -> dict:
+    return {k: _copy_nested(v) if isinstance(v, dict) else np.array(v) for k, v in obs.items()}
+
+
+def write_hdf5(path: Path, arrays: dict[str, np.ndarray]) -> Path:
+    """Write as D4RL's scripts did: gzip-compressed arrays, plain scalars (metadata)."""
+    path.parent.mkdir(parents=True, exist_ok=True)
+    with h5py.File(path, "w") as f:
+        for key, value in arrays.items():
+            if np.ndim(value) == 0:
+                f[key] = value
+            else:
+                f.create_dataset(key, data=value, compression="gzip")
+    return path
+
+
+def d4rl_goal_vector(targets: list[str]) -> np.ndarray:
+    """D4RL's `_get_task_goal`: each target's goal at its indices, zero elsewhere."""
+    goal = np.zeros(30)
+    for target in targets:
+        goal[OBS_ELEMENT_INDICES[target]] = OBS_ELEMENT_GOALS[target]
+    return goal
+
+
+def d4rl_kitchen_reward(row: np.ndarray, targets: list[str]) -> float:
+    """D4RL's `_get_reward_n_score` on one 60-dim row, without task removal (Markovian)."""
+    qp, obj_qp, goal = row[:9], row[9:30], row[30:]
+    return float(
+        sum(
+            np.linalg.norm(obj_qp[OBS_ELEMENT_INDICES[t] - len(qp)] - goal[OBS_ELEMENT_INDICES[t]])
+            < 0.3
+            for t in targets
+        )
+    )
+
+
+def write_d4rl_kitchen(path: Path, task_name: str, episodes: list[KitchenEpisode]) -> Path:
+    """A D4RL kitchen file as D4RL's generate_kitchen_datasets.py wrote it (float32, no attrs)."""
+    targets = list(get_task(task_name).env_kwargs["tasks_to_complete"])
+    goal = d4rl_goal_vector(targets)
+    rows, actions, ends, demo = [], [], [], []
+    for index, episode in enumerate(episodes):
+        states = kitchen_state(episode.observations[:-1])  # D4RL keeps one row per action
+        rows.append(np.concatenate([states, np.tile(goal, (len(states), 1))], axis=1))
+        actions.append(episode.actions)
+        ends.append(np.arange(len(states)) == len(states) - 1)
+        demo.append(np.full(len(states), index))
+    observations = np.concatenate(rows).astype("float32")
+    rewards = [d4rl_kitchen_reward(row, targets) for row in observations]
+    arrays = {
+        "observations": observations,
+        "actions": np.concatenate(actions).astype("float32"),
+        "rewards": np.array(rewards, dtype="float32"),
+        "terminals": np.concatenate(ends).astype("float32"),
+        "timeouts": np.zeros(len(observations), dtype=bool),
+        "infos": np.concatenate(demo),
+    }
+    return write_hdf5(path, arrays)
+
+
+def write_minari_kitchen(dataset_id: str, task_name: str, episodes: list[KitchenEpisode]) -> None:
+    """A Minari kitchen dataset (dict observations) into $MINARI_DATASETS_PATH."""
+    import minari
+    from minari.data_collector import EpisodeBuffer
+
+    targets = list(get_task(task_name).env_kwargs["tasks_to_complete"])
+    env = gym.make(
+        "FrankaKitchen-v1", tasks_to_complete=targets, disable_env_checker=True,
+        **MINARI_KITCHEN_KWARGS,
+    )  # fmt: skip
+    buffers = [
+        EpisodeBuffer(
+            id=i,
+            observations=_stack_dicts(episode.dicts),
+            actions=list(episode.actions),
+            rewards=list(episode.rewards),
+            terminations=[False] * len(episode.actions),
+            truncations=[False] * (len(episode.actions) - 1) + [True],
+        )
+        for i, episode in enumerate(episodes)
+    ]
+    _create(minari, dataset_id, buffers, env)
+
+
+def _stack_dicts(dicts: list[dict]) -> dict:
+    """Per-step dict observations -> a dict of per-step lists (Minari's buffer layout)."""
+    return {
+        key: _stack_dicts([d[key] for d in dicts])
+        if isinstance(dicts[0][key], dict)
+        else [d[key] for d in dicts]
+        for key in dicts[0]
+    }
+
+
+@dataclass(frozen=True)
+class AdroitEpisodes:
+    observations: list[np.ndarray]  # per episode (T + 1, obs_dim)
+    actions: list[np.ndarray]  # per episode (T, act_dim)
+    rewards: list[np.ndarray]
+    successes: list[list[bool]]
+    states: list[dict[str, np.ndarray]]  # per episode: env-state key -> (T + 1, ...)
+
+
+def adroit_rollouts(task_name: str, seed: int = 0) -> AdroitEpisodes:
+    """Random-action episodes of the task's AdroitHand*-v1 environment."""
+    env = get_task(task_name).make_env()
+    result = AdroitEpisodes([], [], [], [], [])
+    for i, length in enumerate(ADROIT_LENGTHS):
+        obs, _ = env.reset(seed=seed + i)
+        env.action_space.seed(seed + i)
+        observations, actions, rewards, successes = [obs], [], [], []
+        states = {k: [np.array(v)] for k, v in env.unwrapped.get_env_state().items()}
+        for _ in range(length):
+            action = env.action_space.sample()
+            obs, reward, _, _, info = env.step(action)
+            observations.append(obs)
+            actions.append(action)
+            rewards.append(reward)
+            successes.append(bool(info["success"]))
+            for key, value in env.unwrapped.get_env_state().items():
+                states[key].append(np.array(value))
+        result.observations.append(np.array(observations))
+        result.actions.append(np.array(actions))
+        result.rewards.append(np.array(rewards))
+        result.successes.append(successes)
+        result.states.append({k: np.array(v) for k, v in states.items()})
+    env.close()
+    return result
+
+
+def write_d4rl_adroit(path: Path, episodes: AdroitEpisodes) -> Path:
+    """An expert-v1 file as D4RL's hand_dapg script wrote it: float32 arrays, bool flags,
+    infos/<env state> (qpos, qvel, ...), action statistics and string metadata."""
+    lengths = [len(a) for a in episodes.actions]
+    timeouts = np.concatenate([np.arange(n) == n - 1 for n in lengths])
+    actions = np.concatenate(episodes.actions).astype(np.float32)
+    arrays = {
+        "observations": np.concatenate([o[:-1] for o in episodes.observations]).astype("f4"),
+        "actions": actions,
+        "rewards": np.concatenate(episodes.rewards).astype(np.float32),
+        "terminals": np.zeros(len(actions), dtype=np.bool_),
+        "timeouts": timeouts,
+        "infos/action_mean": actions,
+        "infos/action_log_std": np.zeros_like(actions),
+        **{
+            f"infos/{key}": np.concatenate([s[key][:-1] for s in episodes.states]).astype("f4")
+            for key in episodes.states[0]  # the state each action was taken in
+        },
+        "metadata/algorithm": np.bytes_("DAPG"),
+        "metadata/policy/nonlinearity": np.bytes_("tanh"),
+    }
+    return write_hdf5(path, arrays)
+
+
+def write_minari_adroit(dataset_id: str, task_name: str, episodes: AdroitEpisodes) -> None:
+    """A Minari expert-v2 style dataset (flat observations, infos with success and state)."""
+    import minari
+    from minari.data_collector import EpisodeBuffer
+
+    buffers = [
+        EpisodeBuffer(
+            id=i,
+            observations=list(episodes.observations[i]),
+            actions=list(episodes.actions[i]),
+            rewards=list(episodes.rewards[i]),
+            terminations=[False] * len(episodes.actions[i]),
+            truncations=[False] * (len(episodes.actions[i]) - 1) + [True],
+            infos={
+                "success": [False, *episodes.successes[i]],
+                "state": {k: list(v) for k, v in episodes.states[i].items()},
+            },
+        )
+        for i in range(len(episodes.actions))
+    ]
+    _create(minari, dataset_id, buffers, get_task(task_name).make_env())
+
+
+def _create(minari, dataset_id: str, buffers: list, env: gym.Env) -> None:
+    with warnings.catch_warnings():
+        warnings.simplefilter("ignore")
+        minari.create_dataset_from_buffers(
+            dataset_id,
+            buffers,
+            env=env,
+            algorithm_name="random",
+            author="stp tests",
+            data_format="hdf5",
+        )
+    env.close()
+
+
+@dataclass(frozen=True)
+class UserData:
+    """Where the fixtures are: D4RL files by task, and a Minari root with ids by task."""
+
+    d4rl: dict[str, Path]
+    minari_root: Path
+    minari: dict[str, str]
+    # The episodes behind each kitchen task's data.
+    kitchen: dict[str, list[KitchenEpisode]] = field(repr=False)
+
+
+def build_user_data(root: Path) -> UserData:
+    """D4RL files and Minari datasets for both kitchen tasks, pen and door (a few seconds)."""
+    pytest.importorskip("minari")
+    minari_root = root / "minari"
+    d4rl: dict[str, Path] = {}
+    minari_ids: dict[str, str] = {}
+    kitchen: dict[str, list[KitchenEpisode]] = {}
+    with pytest.MonkeyPatch.context() as mp:
+        mp.setenv("MINARI_DATASETS_PATH", str(minari_root))
+        for seed, name in enumerate(("kitchen-mixed", "kitchen-partial")):
+            targets = list(get_task(name).env_kwargs["tasks_to_complete"])
+            kitchen[name] = kitchen_rollouts(targets, seed=10 * seed)
+            d4rl[name] = write_d4rl_kitchen(root / "d4rl" / f"{name}.hdf5", name, kitchen[name])
+            minari_ids[name] = f"test/kitchen/{name.split('-')[1]}-v0"
+            write_minari_kitchen(minari_ids[name], name, kitchen[name])
+        for name in ("pen-expert", "door-expert"):
+            episodes = adroit_rollouts(name)
+            d4rl[name] = write_d4rl_adroit(root / "d4rl" / f"{name}-v1.hdf5", episodes)
+            minari_ids[name] = f"test/{name.split('-')[0]}/expert-v0"
+            write_minari_adroit(minari_ids[name], name, episodes)
+    return UserData(d4rl=d4rl, minari_root=minari_root, minari=minari_ids, kitchen=kitchen)
