@@ -20,7 +20,7 @@ import h5py
 import numpy as np
 import pytest
 
-from stp.envs.kitchen import OBS_ELEMENT_GOALS, OBS_ELEMENT_INDICES, kitchen_state
+from stp.envs.kitchen import OBS_ELEMENT_GOALS, OBS_ELEMENT_INDICES
 from stp.tasks import get_task
 
 KITCHEN_LENGTHS = (40, 48)  # H = 32, M = 4 needs 32 steps (a quarter of a plan)
@@ -81,6 +81,11 @@ def kitchen_rollouts(targets: list[str], seed: int = 0) -> list[KitchenEpisode]:
     return episodes
 
 
+def positions(observations: np.ndarray) -> np.ndarray:
+    """FrankaKitchen-v1 rows (..., 59) -> D4RL's qp ++ obj_qp (..., 30): no velocities."""
+    return np.concatenate([observations[..., :9], observations[..., 18:39]], axis=-1)
+
+
 def _copy_nested(obs: dict) -> dict:
     return {k: _copy_nested(v) if isinstance(v, dict) else np.array(v) for k, v in obs.items()}
 
@@ -123,7 +128,7 @@ def write_d4rl_kitchen(path: Path, task_name: str, episodes: list[KitchenEpisode
     goal = d4rl_goal_vector(targets)
     rows, actions, ends, demo = [], [], [], []
     for index, episode in enumerate(episodes):
-        states = kitchen_state(episode.observations[:-1])  # D4RL keeps one row per action
+        states = positions(episode.observations[:-1])  # D4RL keeps one row per action
         rows.append(np.concatenate([states, np.tile(goal, (len(states), 1))], axis=1))
         actions.append(episode.actions)
         ends.append(np.arange(len(states)) == len(states) - 1)
@@ -274,33 +279,39 @@ def _create(minari, dataset_id: str, buffers: list, env: gym.Env) -> None:
 
 @dataclass(frozen=True)
 class UserData:
-    """Where the fixtures are: D4RL files by task, and a Minari root with ids by task."""
+    """Where the fixtures are, as a user would keep them: D4RL's cache folder holding
+    D4RL's file names, and a Minari root holding the tasks' own dataset ids."""
 
-    d4rl: dict[str, Path]
-    minari_root: Path
-    minari: dict[str, str]
+    d4rl_dir: Path  # what $D4RL_DATASET_DIR would be
+    minari_root: Path  # what $MINARI_DATASETS_PATH would be
     # The episodes behind each kitchen task's data.
     kitchen: dict[str, list[KitchenEpisode]] = field(repr=False)
+
+    def d4rl_file(self, task_name: str) -> Path:
+        """Where D4RL keeps the task's file (its download URL's last part)."""
+        task = get_task(task_name)
+        return self.d4rl_dir / str(task.d4rl_url).rsplit("/", 1)[-1]
+
+
+USER_DATA_TASKS = ("kitchen-mixed", "kitchen-partial", "pen-expert", "door-expert")
 
 
 def build_user_data(root: Path) -> UserData:
     """D4RL files and Minari datasets for both kitchen tasks, pen and door (a few seconds)."""
     pytest.importorskip("minari")
-    minari_root = root / "minari"
-    d4rl: dict[str, Path] = {}
-    minari_ids: dict[str, str] = {}
-    kitchen: dict[str, list[KitchenEpisode]] = {}
+    data = UserData(d4rl_dir=root / "d4rl", minari_root=root / "minari", kitchen={})
     with pytest.MonkeyPatch.context() as mp:
-        mp.setenv("MINARI_DATASETS_PATH", str(minari_root))
-        for seed, name in enumerate(("kitchen-mixed", "kitchen-partial")):
-            targets = list(get_task(name).env_kwargs["tasks_to_complete"])
-            kitchen[name] = kitchen_rollouts(targets, seed=10 * seed)
-            d4rl[name] = write_d4rl_kitchen(root / "d4rl" / f"{name}.hdf5", name, kitchen[name])
-            minari_ids[name] = f"test/kitchen/{name.split('-')[1]}-v0"
-            write_minari_kitchen(minari_ids[name], name, kitchen[name])
-        for name in ("pen-expert", "door-expert"):
-            episodes = adroit_rollouts(name)
-            d4rl[name] = write_d4rl_adroit(root / "d4rl" / f"{name}-v1.hdf5", episodes)
-            minari_ids[name] = f"test/{name.split('-')[0]}/expert-v0"
-            write_minari_adroit(minari_ids[name], name, episodes)
-    return UserData(d4rl=d4rl, minari_root=minari_root, minari=minari_ids, kitchen=kitchen)
+        mp.setenv("MINARI_DATASETS_PATH", str(data.minari_root))
+        for seed, name in enumerate(USER_DATA_TASKS):
+            task = get_task(name)
+            assert task.minari_id is not None
+            if task.domain == "kitchen":
+                targets = list(task.env_kwargs["tasks_to_complete"])
+                episodes = data.kitchen[name] = kitchen_rollouts(targets, seed=10 * seed)
+                write_d4rl_kitchen(data.d4rl_file(name), name, episodes)
+                write_minari_kitchen(task.minari_id, name, episodes)
+            else:
+                adroit = adroit_rollouts(name, seed=10 * seed)
+                write_d4rl_adroit(data.d4rl_file(name), adroit)
+                write_minari_adroit(task.minari_id, name, adroit)
+    return data

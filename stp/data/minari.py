@@ -69,8 +69,8 @@ def _data_dir(dataset_id: str, root: Path | str | None) -> Path:
         raise DatasetError(
             f"Minari dataset '{dataset_id}' not found: looked in {folder} (root {base}, "
             f"{origin}); on a connected machine fetch it with `pip install 'minari[hdf5]' && "
-            f"minari download {dataset_id}`, copy its folder (with data/{MAIN_FILE}) there, or point "
-            "MINARI_DATASETS_PATH at the root that holds it"
+            f"minari download {dataset_id}`, copy its folder (with data/{MAIN_FILE}) there, "
+            "or point MINARI_DATASETS_PATH at the root that holds it"
         )
     return folder / "data"
 
