@@ -38,7 +38,7 @@ def default_num_transitions(task: TaskSpec) -> int | None:
         return None if is_replay_task(task) else D4RL_MEDIUM_STEPS
     if task.collector == "ant-waypoints":
         return D4RL_ANTMAZE_STEPS
-    raise DatasetError(f"{task.name}: its data cannot be generated here; {read_instead(task)}")
+    raise DatasetError(f"{task.name}: stp cannot generate its data; {read_instead(task)}")
 
 
 def read_instead(task: TaskSpec) -> str:

@@ -96,7 +96,7 @@ def test_missing_data_names_the_file_and_the_command_that_fetches_it(tmp_path, m
             "minari download D4RL/kitchen/mixed-v2",
         ),
         ("--data.source", "generated"): (
-            "kitchen-mixed: its data cannot be generated here",
+            "kitchen-mixed: stp cannot generate its data",
             "--data.source minari (D4RL/kitchen/mixed-v2)",
         ),
     }
