@@ -5,8 +5,10 @@ policy only ever saw a direction; OGBench trains that skill directly. Here the a
 gymnasium's Ant-v4 (the body gymnasium-robotics' AntMaze-v4 uses, same XML, timestep
 0.01 x frame skip 5) is rewarded for its torso's xy velocity along a commanded unit
 direction, redrawn uniformly every `redraw_every` steps, plus Ant-v4's survive bonus and
-control cost. The policy observes the 27 body dimensions (qpos[2:15], qvel[:14]) and the
-direction.
+a fifth of its control cost. With Ant-v4's full control cost (0.5 |a|^2, about 1 per
+step for a walking gait) SAC settled here on standing still: after 150k steps its mean
+action moved 0.03 m/s along the command while collecting the survive bonus.
+The policy observes the 27 body dimensions (qpos[2:15], qvel[:14]) and the direction.
 """
 
 from __future__ import annotations
@@ -14,6 +16,7 @@ from __future__ import annotations
 import gymnasium as gym
 import numpy as np
 
+CONTROL_COST_SHARE = 0.2  # of Ant-v4's 0.5 |a|^2
 DIRECTION_REDRAW_STEPS = 100  # OGBench's period between commanded directions
 BODY_DIMS = 27  # qpos[2:15] + qvel[:14]: the ant without its xy position
 
@@ -47,7 +50,7 @@ class DirectionFollowingAnt(gym.Wrapper):
         body, _, terminated, truncated, info = self.env.step(action)
         velocity = np.array([info["x_velocity"], info["y_velocity"]])
         along = float(velocity @ self.direction)
-        reward = along + info["reward_survive"] + info["reward_ctrl"]
+        reward = along + info["reward_survive"] + CONTROL_COST_SHARE * info["reward_ctrl"]
         info["velocity_along"] = along
         self._steps += 1
         if self._steps % self.redraw_every == 0:

@@ -4,6 +4,11 @@ One token per planned state. The conditioning vector is the sum of embeddings of
 noise level t, the shortcut step size d and the current state s_k; every block turns it
 into shift/scale/gate for its two sub-layers, with the gates zero-initialised so each
 block starts as the identity.
+
+Plans can share one conditioning row: the planner's C candidates of an environment
+have the same s_k, t and d, so `velocity` takes G conditioning rows for B = G x R plans
+(consecutive groups of R) and computes the embeddings and every block's modulation G
+times instead of B times. `forward` is the ungrouped case (G = B).
 """
 
 from __future__ import annotations
@@ -11,6 +16,7 @@ from __future__ import annotations
 import math
 
 import torch
+import torch.nn.functional as F
 from torch import nn
 
 
@@ -36,8 +42,40 @@ class ScalarEmbedder(nn.Module):
         return self.mlp(sinusoidal_embedding(values, self.frequency_dim))
 
 
-def modulate(x: torch.Tensor, shift: torch.Tensor, scale: torch.Tensor) -> torch.Tensor:
-    return x * (1 + scale[:, None]) + shift[:, None]
+def grouped(x: torch.Tensor, groups: int) -> torch.Tensor:
+    """(G*R, H, C) -> (G, R, H, C): plans next to the conditioning row they share."""
+    return x.view(groups, -1, *x.shape[1:])
+
+
+def modulations(c: torch.Tensor, chunks: int) -> list[torch.Tensor]:
+    """(G, chunks*C) adaLN output -> `chunks` tensors of (G, 1, 1, C), broadcast per group."""
+    return list(c[:, None, None].chunk(chunks, dim=-1))
+
+
+class SelfAttention(nn.Module):
+    """Multi-head self-attention on `scaled_dot_product_attention` (fused on CPU and GPU).
+
+    Its parameters are named and laid out as `nn.MultiheadAttention`'s (packed in_proj,
+    out_proj), so checkpoints of either load into the other.
+    """
+
+    def __init__(self, hidden: int, heads: int):
+        super().__init__()
+        if hidden % heads:
+            raise ValueError(f"hidden width {hidden} is not divisible by {heads} heads")
+        self.heads = heads
+        self.in_proj_weight = nn.Parameter(torch.empty(3 * hidden, hidden))
+        self.in_proj_bias = nn.Parameter(torch.zeros(3 * hidden))
+        self.out_proj = nn.Linear(hidden, hidden)
+        nn.init.xavier_uniform_(self.in_proj_weight)  # nn.MultiheadAttention's init
+        nn.init.zeros_(self.out_proj.bias)
+
+    def forward(self, x: torch.Tensor) -> torch.Tensor:
+        batch, tokens, width = x.shape
+        qkv = F.linear(x, self.in_proj_weight, self.in_proj_bias)
+        qkv = qkv.view(batch, tokens, 3, self.heads, width // self.heads).permute(2, 0, 3, 1, 4)
+        out = F.scaled_dot_product_attention(qkv[0], qkv[1], qkv[2])  # (B, heads, H, C/heads)
+        return self.out_proj(out.transpose(1, 2).reshape(batch, tokens, width))
 
 
 class DiTBlock(nn.Module):
@@ -46,7 +84,7 @@ class DiTBlock(nn.Module):
     def __init__(self, hidden: int, heads: int, mlp_ratio: float = 4.0):
         super().__init__()
         self.norm1 = nn.LayerNorm(hidden, elementwise_affine=False, eps=1e-6)
-        self.attn = nn.MultiheadAttention(hidden, heads, batch_first=True)
+        self.attn = SelfAttention(hidden, heads)
         self.norm2 = nn.LayerNorm(hidden, elementwise_affine=False, eps=1e-6)
         inner = int(hidden * mlp_ratio)
         # Exact GELU rather than DiT's tanh approximation: far cheaper on CPU, same role.
@@ -56,11 +94,13 @@ class DiTBlock(nn.Module):
         nn.init.zeros_(self.adaLN_modulation[-1].bias)
 
     def forward(self, x: torch.Tensor, c: torch.Tensor) -> torch.Tensor:
-        shift1, scale1, gate1, shift2, scale2, gate2 = self.adaLN_modulation(c).chunk(6, dim=-1)
-        h = modulate(self.norm1(x), shift1, scale1)
-        x = x + gate1[:, None] * self.attn(h, h, h, need_weights=False)[0]
-        h = modulate(self.norm2(x), shift2, scale2)
-        return x + gate2[:, None] * self.mlp(h)
+        """x (G*R, H, C), c (G, C) -> (G*R, H, C)."""
+        groups = c.shape[0]
+        shift1, scale1, gate1, shift2, scale2, gate2 = modulations(self.adaLN_modulation(c), 6)
+        h = grouped(self.norm1(x), groups) * (1 + scale1) + shift1
+        x = x + (gate1 * grouped(self.attn(h.view_as(x)), groups)).view_as(x)
+        h = grouped(self.norm2(x), groups) * (1 + scale2) + shift2
+        return x + (gate2 * self.mlp(h)).view_as(x)
 
 
 class FinalLayer(nn.Module):
@@ -76,8 +116,10 @@ class FinalLayer(nn.Module):
             nn.init.zeros_(layer.bias)
 
     def forward(self, x: torch.Tensor, c: torch.Tensor) -> torch.Tensor:
-        shift, scale = self.adaLN_modulation(c).chunk(2, dim=-1)
-        return self.linear(modulate(self.norm(x), shift, scale))
+        """x (G*R, H, C), c (G, C) -> (G*R, H, out_dim)."""
+        shift, scale = modulations(self.adaLN_modulation(c), 2)
+        h = grouped(self.norm(x), c.shape[0]) * (1 + scale) + shift
+        return self.linear(h.view_as(x))
 
 
 class ShortcutDiT(nn.Module):
@@ -105,12 +147,21 @@ class ShortcutDiT(nn.Module):
         self.blocks = nn.ModuleList(DiTBlock(hidden, heads, mlp_ratio) for _ in range(depth))
         self.final = FinalLayer(hidden, obs_dim)
 
-    def forward(
-        self, x_t: torch.Tensor, t: torch.Tensor, d: torch.Tensor, state: torch.Tensor
-    ) -> torch.Tensor:
-        """x_t (B, H, obs_dim), t (B,), d (B,), state (B, obs_dim) -> (B, H, obs_dim)."""
-        c = self.t_embedder(t) + self.d_embedder(d) + self.state_embedder(state)
+    def condition(self, t: torch.Tensor, d: torch.Tensor, state: torch.Tensor) -> torch.Tensor:
+        """t (G,), d (G,), state (G, obs_dim) -> conditioning vectors (G, hidden)."""
+        return self.t_embedder(t) + self.d_embedder(d) + self.state_embedder(state)
+
+    def velocity(self, x_t: torch.Tensor, c: torch.Tensor) -> torch.Tensor:
+        """x_t (G*R, H, obs_dim) under conditioning c (G, hidden) -> (G*R, H, obs_dim)."""
+        if x_t.shape[0] % c.shape[0]:
+            raise ValueError(f"{x_t.shape[0]} plans do not split into {c.shape[0]} groups")
         h = self.input(x_t) + self.position
         for block in self.blocks:
             h = block(h, c)
         return self.final(h, c)
+
+    def forward(
+        self, x_t: torch.Tensor, t: torch.Tensor, d: torch.Tensor, state: torch.Tensor
+    ) -> torch.Tensor:
+        """x_t (B, H, obs_dim), t (B,), d (B,), state (B, obs_dim) -> (B, H, obs_dim)."""
+        return self.velocity(x_t, self.condition(t, d, state))

@@ -148,7 +148,6 @@ class STPPlanner:
         """observations (N, obs_dim) -> actions and the plans behind them."""
         n, c, h = len(observations), self.candidates, self.run.horizon
         state = self.run.normalizer.normalize(torch.as_tensor(observations, dtype=torch.float32))
-        state_c = state.repeat_interleave(c, dim=0)  # (N*C, D)
         while len(self.generators) < n:
             seed = self.config.noise_seed + len(self.generators)
             self.generators.append(torch.Generator().manual_seed(seed))
@@ -159,15 +158,16 @@ class STPPlanner:
             previous = self.previous
             if self.config.warm_start_shift:
                 previous = shift_one_step(previous, self.run.stride)
+            shape = noise.shape
             x_start = warm_start(
-                previous.repeat_interleave(c, dim=0), noise, self.config.warm_start_t
-            )
+                previous[:, None], noise.view(n, c, *shape[1:]), self.config.warm_start_t
+            ).view(shape)
             t_start = self.config.warm_start_t
         else:
             x_start, t_start = noise, 0.0
         plans = sample_plans(
             self.model,
-            state_c,
+            state,  # one row per environment: its C candidates share it
             x_start,
             self.steps,
             t_start,

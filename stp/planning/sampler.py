@@ -25,26 +25,44 @@ def sample_plans(
     chunk_size: int = 512,
     min_trained_step: float = 0.0,
 ) -> torch.Tensor:
-    """state (B, D), x_start (B, H, D) at signal level t_start -> plans (B, H, D) at t = 1."""
+    """state (G, D), x_start (G*R, H, D) at signal level t_start -> plans (G*R, H, D) at t = 1.
+
+    Plan rows come in consecutive groups of R that share a current state (the planner's
+    C candidates of one environment; R = 1 when state has a row per plan). A model with
+    `condition` / `velocity` (the DiT) embeds each group's conditioning once per step;
+    any other callable S(x, t, d, state) gets the state repeated for every plan.
+    """
     if steps < 1:
         raise ValueError(f"sampling steps K must be >= 1, got {steps}")
-    if state.shape[0] > chunk_size:
+    groups, per_group = state.shape[0], x_start.shape[0] // max(state.shape[0], 1)
+    if groups * per_group != x_start.shape[0]:
+        raise ValueError(f"{x_start.shape[0]} plans do not split into {groups} states")
+    if x_start.shape[0] > chunk_size and groups > 1:
+        chunk = max(chunk_size // per_group, 1)  # whole groups per chunk
         return torch.cat([
             sample_plans(
                 model, s, x, steps, t_start, condition_on_step, chunk_size, min_trained_step
             )
-            for s, x in zip(state.split(chunk_size), x_start.split(chunk_size), strict=True)
+            for s, x in zip(state.split(chunk), x_start.split(chunk * per_group), strict=True)
         ])  # fmt: skip
-    batch = state.shape[0]
     d = (1.0 - t_start) / steps
     # Steps below the smallest trained one are taken as infinitesimal (d = 0).
-    d_cond = torch.full((batch,), d if condition_on_step and d >= min_trained_step else 0.0)
+    d_model = d if condition_on_step and d >= min_trained_step else 0.0
+    grouped = hasattr(model, "condition") and hasattr(model, "velocity")
+    rows = groups if grouped else groups * per_group
+    d_cond = torch.full((rows,), d_model)
+    cond_state = state if grouped else state.repeat_interleave(per_group, dim=0)
     x = x_start.clone()
-    x[:, 0] = state
+    held = x.view(groups, per_group, *x.shape[1:])  # token 0 of every plan, by group
+    held[:, :, 0] = state[:, None]
     for i in range(steps):
-        t = torch.full((batch,), t_start + i * d)
-        x = x + d * model(x, t, d_cond, state)
-        x[:, 0] = state
+        t = torch.full((rows,), t_start + i * d)
+        if grouped:
+            velocity = model.velocity(x, model.condition(t, d_cond, cond_state))
+        else:
+            velocity = model(x, t, d_cond, cond_state)
+        x = x + d * velocity
+        x.view(groups, per_group, *x.shape[1:])[:, :, 0] = state[:, None]
     return x
 
 

@@ -71,7 +71,7 @@ def test_direction_following_ant_rewards_velocity_along_the_command():
     np.testing.assert_allclose(obs[-2:], first, rtol=1e-6)
     for step in range(100):
         obs, reward, _, _, info = env.step(env.action_space.sample())
-        expected = info["velocity_along"] + info["reward_survive"] + info["reward_ctrl"]
+        expected = info["velocity_along"] + info["reward_survive"] + 0.2 * info["reward_ctrl"]
         assert reward == pytest.approx(expected)
         if step < 99:
             assert np.array_equal(env.direction, first)

@@ -107,3 +107,34 @@ def test_inverse_dynamics_xy_shift_invariance(relative_xy):
     vel = torch.zeros(B, D)
     vel[:, 2:] = 1.0
     assert not torch.allclose(model(s + vel, s_next + vel), a, atol=1e-4)
+
+
+def test_self_attention_matches_torch_multihead_attention():
+    """SDPA attention computes nn.MultiheadAttention's function on the same weights."""
+    from stp.models.dit import SelfAttention
+
+    torch.manual_seed(0)
+    ours, reference = SelfAttention(16, 4), torch.nn.MultiheadAttention(16, 4, batch_first=True)
+    reference.load_state_dict(ours.state_dict())  # same parameter names and layout
+    x = torch.randn(3, 7, 16)
+    expected = reference(x, x, x, need_weights=False)[0]
+    torch.testing.assert_close(ours(x), expected, atol=1e-6, rtol=1e-5)
+    x.requires_grad_(True)
+    ours(x).sum().backward()
+    assert x.grad is not None and torch.isfinite(x.grad).all()
+
+
+def test_grouped_velocity_equals_per_plan_forward():
+    from stp.models.dit import ShortcutDiT
+
+    torch.manual_seed(0)
+    dit = ShortcutDiT(obs_dim=3, horizon=5, hidden=16, depth=2, heads=2)
+    for parameter in dit.parameters():
+        torch.nn.init.normal_(parameter, std=0.3)
+    t, d, state = torch.rand(2), torch.rand(2), torch.randn(2, 3)
+    x = torch.randn(6, 5, 3)  # 2 groups of 3 plans
+    grouped = dit.velocity(x, dit.condition(t, d, state))
+    plain = dit(x, t.repeat_interleave(3), d.repeat_interleave(3), state.repeat_interleave(3, 0))
+    torch.testing.assert_close(grouped, plain, atol=1e-5, rtol=1e-5)
+    with pytest.raises(ValueError, match="do not split"):
+        dit.velocity(torch.randn(5, 5, 3), dit.condition(t, d, state))

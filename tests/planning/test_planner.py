@@ -132,7 +132,7 @@ class FakeSampler:
         self.calls[-1]["condition_on_step"] = condition_on_step
         self.calls[-1].update(options)
         plans = self.plans.clone()
-        plans[:, 0] = state
+        plans[:, 0] = state.repeat_interleave(len(plans) // len(state), dim=0)
         return plans
 
 
@@ -234,7 +234,7 @@ def test_second_act_warm_starts_from_the_selected_plan(monkeypatch, use_warm_sta
     torch.testing.assert_close(c0["x_start"], noise[0])
     torch.testing.assert_close(c2["x_start"], noise[2])
     assert all(c["steps"] == 3 and c["condition_on_step"] for c in sampler.calls)
-    torch.testing.assert_close(c1["state"], torch.as_tensor(second_obs).repeat_interleave(2, dim=0))
+    torch.testing.assert_close(c1["state"], torch.as_tensor(second_obs))  # one row per env
     if use_warm_start:
         assert c1["t_start"] == pytest.approx(0.3)
         chosen = torch.as_tensor(first.candidates[np.arange(2), first.best])
@@ -306,3 +306,25 @@ def test_an_episode_does_not_depend_on_its_batch_neighbours():
     a = alone.act(np.array([obs_at(1, 2)], dtype=np.float32))
     b = paired.act(np.array([obs_at(1, 2), obs_at(3, 2)], dtype=np.float32))
     np.testing.assert_allclose(a.candidates[0], b.candidates[0], atol=1e-6)
+
+
+def test_grouped_sampling_matches_sampling_every_plan_on_its_own():
+    """The DiT's shared conditioning per environment is only a saving: same plans."""
+    torch.manual_seed(0)
+    model = STPNetworks(OBS, ACT, HORIZON, ModelConfig(hidden=16, depth=2, heads=2)).eval()
+    dit = model.shortcut_model
+    for parameter in dit.parameters():  # zero-initialised gates would hide any mistake
+        torch.nn.init.normal_(parameter, std=0.3)
+    g = torch.Generator().manual_seed(2)
+    state = torch.randn(3, OBS, generator=g)  # 3 environments, 5 candidates each
+    x_start = torch.randn(15, HORIZON, OBS, generator=g)
+
+    def per_plan(x, t, d, s):  # a plain callable: gets the state repeated per plan
+        return dit(x, t, d, s)
+
+    for t_start, chunk in ((0.0, 512), (0.3, 512), (0.3, 10)):
+        grouped = sample_plans(dit, state, x_start, 3, t_start, chunk_size=chunk)
+        plain = sample_plans(per_plan, state, x_start, 3, t_start, chunk_size=chunk)
+        torch.testing.assert_close(grouped, plain, atol=1e-5, rtol=1e-5)
+        torch.testing.assert_close(grouped[:, 0], state.repeat_interleave(5, dim=0))
+    assert not torch.allclose(grouped, x_start)
