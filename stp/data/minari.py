@@ -28,6 +28,7 @@ METADATA_FILE = "metadata.json"
 EPISODE_KEYS = ("observations", "actions", "rewards", "terminations", "truncations")
 # The agent's own state in a goal-conditioned (gymnasium-robotics) dict observation.
 AGENT_STATE_KEY = "observation"
+ACHIEVED_KEY = "achieved_goal"
 
 _EPISODE_NAME = re.compile(r"episode_(\d+)")
 
@@ -138,7 +139,9 @@ def _as_rows(node: h5py.Dataset | h5py.Group, name: str, where: str) -> np.ndarr
     return array.reshape(len(array), -1).astype(np.float32)
 
 
-def _read_episode(group: h5py.Group, name: str, path: Path) -> Episodes | None:
+def _read_episode(
+    group: h5py.Group, name: str, path: Path, with_position: bool = False
+) -> Episodes | None:
     """One `episode_<i>` group as a single-episode `Episodes` (None if it has no steps)."""
     where = f"{path}: {name}"
     missing = [key for key in EPISODE_KEYS if key not in group]
@@ -151,6 +154,14 @@ def _read_episode(group: h5py.Group, name: str, path: Path) -> Episodes | None:
     if isinstance(obs_node, h5py.Group) and AGENT_STATE_KEY in obs_node:
         # Goal-conditioned: plan over the agent's state; the goal lives in the rewards.
         observations = _as_rows(obs_node[AGENT_STATE_KEY], f"observations/{AGENT_STATE_KEY}", where)
+        if with_position:  # D4RL's AntMaze layout: (x, y) = achieved_goal, then the body
+            if ACHIEVED_KEY not in obs_node:
+                raise DatasetError(
+                    f"{where}: its observations have no '{ACHIEVED_KEY}' (the agent's x, y); "
+                    "is this a gymnasium-robotics maze dataset?"
+                )
+            position = _as_rows(obs_node[ACHIEVED_KEY], f"observations/{ACHIEVED_KEY}", where)
+            observations = np.concatenate([position, observations], axis=1)
     else:
         observations = _as_rows(obs_node, "observations", where)
     actions = _as_rows(group["actions"], "actions", where)
@@ -185,7 +196,9 @@ def _read_episode(group: h5py.Group, name: str, path: Path) -> Episodes | None:
     )
 
 
-def load_minari(dataset_id: str, root: Path | str | None = None) -> Episodes:
+def load_minari(
+    dataset_id: str, root: Path | str | None = None, with_position: bool = False
+) -> Episodes:
     """A local Minari dataset (HDF5 format) as `Episodes`, one per `episode_<i>` group.
 
     Episodes come in numeric order of i; step t pairs observations[t] with actions[t]
@@ -194,6 +207,8 @@ def load_minari(dataset_id: str, root: Path | str | None = None) -> Episodes:
     tuple observations are flattened by concatenating their entries in sorted key
     order. `terminals` are Minari's `terminations`; truncations only end an episode,
     which every episode's last step does anyway. Episodes with no steps are skipped.
+    `with_position` puts the `achieved_goal` (the agent's x, y) in front of the agent
+    state, D4RL's AntMaze layout.
     """
     path = _data_dir(dataset_id, root) / MAIN_FILE
     if not path.is_file():
@@ -221,7 +236,7 @@ def load_minari(dataset_id: str, root: Path | str | None = None) -> Episodes:
                     raise DatasetError(
                         f"{path}: '{name}' is not a group; re-create or re-copy the dataset"
                     )
-                episode = _read_episode(group, name, path)
+                episode = _read_episode(group, name, path, with_position)
                 if episode is not None:
                     parts.append(episode)
     except OSError as error:

@@ -317,6 +317,27 @@ def load_task_episodes(
     )
 
 
+def relabel_antmaze(task: TaskSpec, episodes: Episodes) -> Episodes:
+    """AntMaze episodes rewarded (and ended) at the evaluation goal, as D4RL relabelled them.
+
+    Minari's AntMaze rewards refer to the goals its collector was sent to, not to the
+    evaluation goal. Each step's reward is recomputed from the next step's position
+    (the episode's own last step from its last position, one step early), 1 within 0.5
+    of the evaluation goal's expected position, and such a step is terminal.
+    """
+    from stp.data.generate.antmaze import relabel_rewards
+    from stp.envs.antmaze import ANTMAZE_LAYOUTS
+
+    xy = episodes.observations[:, :2]
+    ends = np.zeros(episodes.num_transitions, dtype=bool)
+    ends[episodes.starts + episodes.lengths - 1] = True
+    next_xy = np.where(ends[:, None], xy, np.roll(xy, -1, axis=0))
+    rewards = relabel_rewards(next_xy, ANTMAZE_LAYOUTS[task.maze or ""])
+    return Episodes.from_flat(
+        episodes.observations, episodes.actions, rewards, rewards > 0, ends, episodes.source
+    )
+
+
 def _refuse_d4rl_antmaze(task: TaskSpec, path: Path) -> None:
     raise DatasetError(
         f"{path}: D4RL's antmaze data were recorded under D4RL's ant physics (timestep "
@@ -377,8 +398,10 @@ def _load_episodes(
                 f"{task.name}: Minari hosts no such dataset; name a local one with "
                 "--data.minari-id ID, or pass a D4RL file with --data.path"
             )
-        episodes = load_minari(dataset_id)
+        episodes = load_minari(dataset_id, with_position=task.domain == "antmaze")
         if task.domain == "maze2d":
             episodes = _to_pointmaze_task(task, episodes, from_d4rl_frame=False)
+        if task.domain == "antmaze":
+            episodes = relabel_antmaze(task, episodes)
         return episodes, False
     raise DatasetError(f"unknown data source {source!r}; use generated, d4rl or minari")
