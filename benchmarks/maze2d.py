@@ -1,4 +1,4 @@
-"""Maze2D over training seeds: STP's defaults and its ablations, under both score protocols.
+"""Maze2D and AntMaze over training seeds: STP's defaults and its ablations.
 
 For every task x training seed, STP is trained once with the task's defaults (cached under
 --root as `<task>-seed<S>`; `--arrivals` also trains the earlier pipeline, the controller's
@@ -6,12 +6,15 @@ arrival-to-arrival episodes and sparse critic target, as `<task>-arrivals-seed<S
 each planner variant is evaluated on episode seeds --episode-seed .. + episodes - 1
 (cached in the run's eval/ folder). A variant's score is the mean over training seeds
 of each seed's mean episode score, +- the standard error over seeds, for the D4RL plain
-sum ("d4rl") and for the after-first-arrival score ("sticky", see
-stp/evaluation/scores.py). Records are merged into benchmarks/results/maze2d.json, one
-per (task, variant, protocol), replacing older records of the same key.
+sum ("d4rl") and, for Maze2D, the after-first-arrival score ("sticky", see
+stp/evaluation/scores.py; AntMaze episodes end on arrival, so its one protocol is
+D4RL's). Records are merged into benchmarks/results/<domain>.json (maze2d.json,
+antmaze.json), one per (task, variant, protocol, episode seeds), replacing older ones.
 
     python benchmarks/maze2d.py --tasks maze2d-medium --seeds 0 1 2 --episodes 50 \\
         --variants stp stp-no-warm-start stp-no-psi stp-k1-no-warm-start
+    python benchmarks/maze2d.py --tasks antmaze-medium-play --seeds 0 1 2 \\
+        --variants stp stp-no-warm-start
 """
 
 from __future__ import annotations
@@ -35,7 +38,11 @@ from stp.training.config import DataConfig, TrainConfig, resolve_config
 from stp.training.run_dir import RunPaths, resumes
 from stp.training.trainer import train
 
-RESULTS = Path(__file__).parent / "results" / "maze2d.json"
+RESULTS = Path(__file__).parent / "results"
+
+
+def results_path(task: str) -> Path:
+    return RESULTS / f"{get_task(task).domain}.json"
 
 # Planner variants by record name; "arrivals" variants use the earlier pipeline's run.
 VARIANTS: dict[str, PlannerConfig] = {
@@ -90,6 +97,8 @@ def records(task: str, variant: str, results: list[dict], args: argparse.Namespa
     """One record per protocol from the per-seed evaluation JSONs."""
     out = []
     for protocol, key in (("d4rl", "score_mean"), ("sticky", "sticky_score_mean")):
+        if any(r.get(key) is None for r in results):
+            continue  # no sticky protocol outside Maze2D
         per_seed = [r[key] for r in results]
         mean, se = over_seeds(per_seed)
         out.append(
@@ -112,7 +121,7 @@ def records(task: str, variant: str, results: list[dict], args: argparse.Namespa
     return out
 
 
-def merge(new: list[dict], path: Path = RESULTS) -> None:
+def merge(new: list[dict], path: Path) -> None:
     """Replace the records of the same (task, variant, protocol, episode seeds) in `path`."""
     old = json.loads(path.read_text()) if path.exists() else []
     key = ("task", "variant", "protocol", "episode_seeds")
@@ -132,7 +141,7 @@ def main() -> None:
     parser.add_argument(
         "--episode-seed", type=int, default=0, help="first episode seed (tune on 1000+)"
     )
-    parser.add_argument("--root", type=Path, default=Path("runs/maze2d"))
+    parser.add_argument("--root", type=Path, default=None, help="default: runs/<domain>")
     parser.add_argument("--no-save", action="store_true", help="print only (for tuning)")
     args = parser.parse_args()
     rows: list[dict] = []
@@ -140,14 +149,15 @@ def main() -> None:
         for variant in args.variants:
             arrivals = variant == "stp-arrivals"
             results = []
+            root = args.root or Path("runs") / get_task(task).domain
             for seed in args.seeds:
-                run_dir = trained_run(task, seed, args.steps, args.root, arrivals)
+                run_dir = trained_run(task, seed, args.steps, root, arrivals)
                 planner = dataclasses.replace(VARIANTS[variant])
                 results.append(evaluated(run_dir, planner, args.episodes, args.episode_seed))
             new = records(task, variant, results, args)
             rows += new
             if not args.no_save:
-                merge(new)
+                merge(new, results_path(task))
             for r in new:
                 print(
                     f"{task} {variant} {r['protocol']}: {r['score_mean']} ± {r['score_se']} "
@@ -158,7 +168,7 @@ def main() -> None:
               "seeds", "episodes", "success_rate")} for r in rows]  # fmt: skip
     print(table(shown))
     OUT.mkdir(parents=True, exist_ok=True)
-    (OUT / "maze2d.md").write_text(table(shown) + "\n")
+    (OUT / f"{get_task(args.tasks[0]).domain}.md").write_text(table(shown) + "\n")
 
 
 if __name__ == "__main__":
