@@ -5,10 +5,13 @@ policy only ever saw a direction; OGBench trains that skill directly. Here the a
 gymnasium's Ant-v4 (the body gymnasium-robotics' AntMaze-v4 uses, same XML, timestep
 0.01 x frame skip 5) is rewarded for its torso's xy velocity along a commanded unit
 direction, redrawn uniformly every `redraw_every` steps, plus Ant-v4's survive bonus and
-a fifth of its control cost. With Ant-v4's full control cost (0.5 |a|^2, about 1 per
-step for a walking gait) SAC settled here on standing still: after 150k steps its mean
-action moved 0.03 m/s along the command while collecting the survive bonus.
-The policy observes the 27 body dimensions (qpos[2:15], qvel[:14]) and the direction.
+a fifth of its control cost.
+
+The policy sees its body in the commanded direction's frame (`direction_frame`): the
+floor is flat and isotropic, so turning the world until the command points along +x
+changes nothing physical, and every command becomes "run along +x". Fed the direction
+as two extra inputs instead, and under Ant-v4's full control cost, SAC had learned to
+stand still after 150k steps (0.03 m/s along the command).
 """
 
 from __future__ import annotations
@@ -19,11 +22,29 @@ import numpy as np
 CONTROL_COST_SHARE = 0.2  # of Ant-v4's 0.5 |a|^2
 DIRECTION_REDRAW_STEPS = 100  # OGBench's period between commanded directions
 BODY_DIMS = 27  # qpos[2:15] + qvel[:14]: the ant without its xy position
+_QUATERNION = slice(1, 5)  # torso orientation (w, x, y, z) within the body vector
+_LINEAR_XY = slice(13, 15)  # torso xy velocity, world frame (MuJoCo's free joint)
 
 
-def direction_observation(body: np.ndarray, direction: np.ndarray) -> np.ndarray:
-    """(..., 27) body state and (..., 2) unit direction -> (..., 29) policy input."""
-    return np.concatenate([body, direction], axis=-1).astype(np.float32)
+def direction_frame(body: np.ndarray, direction: np.ndarray) -> np.ndarray:
+    """(..., 27) body state, (..., 2) unit direction -> the body with the world turned
+    so that `direction` points along +x.
+
+    Only the torso's orientation and its world-frame xy velocity change; MuJoCo gives
+    a free joint's angular velocity in the body's own frame, and joints are relative.
+    """
+    body = np.array(body, dtype=np.float64, copy=True)
+    half = -0.5 * np.arctan2(direction[..., 1], direction[..., 0])
+    c, s = np.cos(half), np.sin(half)
+    w, x, y, z = np.moveaxis(body[..., _QUATERNION], -1, 0)
+    # (c, 0, 0, s) * (w, x, y, z): a turn about the vertical axis, applied in world frame.
+    body[..., _QUATERNION] = np.stack(
+        [c * w - s * z, c * x - s * y, c * y + s * x, c * z + s * w], axis=-1
+    )
+    cos, sin = np.cos(2 * half), np.sin(2 * half)
+    vx, vy = body[..., 13].copy(), body[..., 14].copy()
+    body[..., 13], body[..., 14] = cos * vx - sin * vy, sin * vx + cos * vy
+    return body.astype(np.float32)
 
 
 class DirectionFollowingAnt(gym.Wrapper):
@@ -32,7 +53,7 @@ class DirectionFollowingAnt(gym.Wrapper):
     def __init__(self, episode_length: int = 1000, redraw_every: int = DIRECTION_REDRAW_STEPS):
         super().__init__(gym.make("Ant-v4", max_episode_steps=episode_length))
         self.redraw_every = redraw_every
-        self.observation_space = gym.spaces.Box(-np.inf, np.inf, (BODY_DIMS + 2,), np.float32)
+        self.observation_space = gym.spaces.Box(-np.inf, np.inf, (BODY_DIMS,), np.float32)
         self.direction = np.array([1.0, 0.0])
         self._steps = 0
 
@@ -44,7 +65,7 @@ class DirectionFollowingAnt(gym.Wrapper):
         body, info = self.env.reset(seed=seed, options=options)
         self._steps = 0
         self._draw_direction()
-        return direction_observation(body, self.direction), info
+        return direction_frame(body, self.direction), info
 
     def step(self, action):
         body, _, terminated, truncated, info = self.env.step(action)
@@ -55,4 +76,4 @@ class DirectionFollowingAnt(gym.Wrapper):
         self._steps += 1
         if self._steps % self.redraw_every == 0:
             self._draw_direction()
-        return direction_observation(body, self.direction), reward, terminated, truncated, info
+        return direction_frame(body, self.direction), reward, terminated, truncated, info

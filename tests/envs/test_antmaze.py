@@ -5,7 +5,7 @@ from __future__ import annotations
 import numpy as np
 import pytest
 
-from stp.envs.ant_direction import DirectionFollowingAnt
+from stp.envs.ant_direction import DirectionFollowingAnt, direction_frame
 from stp.envs.antmaze import ANTMAZE_LAYOUTS, AntMazeEnv, make_antmaze_env
 from stp.envs.layouts import task_layout
 from stp.envs.maze import feasibility_penalty
@@ -66,9 +66,8 @@ def test_feasibility_uses_antmaze_cells_of_size_4():
 def test_direction_following_ant_rewards_velocity_along_the_command():
     env = DirectionFollowingAnt(episode_length=250, redraw_every=100)
     obs, _ = env.reset(seed=0)
-    assert obs.shape == (29,)
+    assert obs.shape == (27,)
     first = env.direction.copy()
-    np.testing.assert_allclose(obs[-2:], first, rtol=1e-6)
     for step in range(100):
         obs, reward, _, _, info = env.step(env.action_space.sample())
         expected = info["velocity_along"] + info["reward_survive"] + 0.2 * info["reward_ctrl"]
@@ -79,3 +78,22 @@ def test_direction_following_ant_rewards_velocity_along_the_command():
     np.testing.assert_allclose(np.linalg.norm(env.direction), 1.0)
     velocity = np.array([info["x_velocity"], info["y_velocity"]])
     assert info["velocity_along"] == pytest.approx(velocity @ first)
+
+
+def test_direction_frame_turns_the_world_so_the_command_points_along_x():
+    """An ant turned by theta and commanded along theta looks like the unturned one along +x."""
+    rng = np.random.default_rng(0)
+    body = rng.normal(size=27)
+    body[1:5] /= np.linalg.norm(body[1:5])
+    np.testing.assert_allclose(direction_frame(body, np.array([1.0, 0.0])), body, rtol=1e-6)
+    theta = 0.7
+    c, s = np.cos(theta / 2), np.sin(theta / 2)
+    w, x, y, z = body[1:5]
+    turned = body.copy()
+    turned[1:5] = [c * w - s * z, c * x - s * y, c * y + s * x, c * z + s * w]
+    rot = np.array([[np.cos(theta), -np.sin(theta)], [np.sin(theta), np.cos(theta)]])
+    turned[13:15] = rot @ body[13:15]
+    command = np.array([np.cos(theta), np.sin(theta)])
+    np.testing.assert_allclose(direction_frame(turned, command), body, atol=1e-6)
+    batch = direction_frame(np.stack([turned, body]), np.stack([command, [1.0, 0.0]]))
+    np.testing.assert_allclose(batch, np.stack([body, body]), atol=1e-6)

@@ -19,7 +19,7 @@ import numpy as np
 import torch
 from tqdm import tqdm
 
-from stp.envs.ant_direction import direction_observation
+from stp.envs.ant_direction import direction_frame
 from stp.envs.antmaze import (
     ANTMAZE_LAYOUTS,
     D4RL_GOAL_RADIUS,
@@ -133,7 +133,7 @@ def collect_antmaze(
         for i in range(num_envs):
             offset = navigators[i].waypoint(obs[i, :2], goals[i], envs[i].goal) - obs[i, :2]
             directions[i] = offset / max(float(np.linalg.norm(offset)), 1e-6)
-        mean_actions, _ = policy.predict(direction_observation(obs[:, 2:], directions), True)
+        mean_actions, _ = policy.predict(direction_frame(obs[:, 2:], directions), True)
         noise = rng.normal(0.0, ACTION_NOISE, mean_actions.shape)
         actions = np.clip(mean_actions + noise, -1.0, 1.0)
         for i, env in enumerate(envs):
