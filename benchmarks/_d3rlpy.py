@@ -62,6 +62,7 @@ def trained_policy(task_name: str, algo: str, steps: int, seed: int, root: Path)
         data = generated_dataset_path(task.name, default_num_transitions(task), 0)
         command = [str(D3RLPY_PYTHON), "benchmarks/d3rlpy_train.py", "--data", str(data)]
         command += ["--algo", algo, "--steps", str(steps), "--seed", str(seed)]
+        command += ["--antmaze"] if task.domain == "antmaze" else []
         subprocess.run([*command, "--out", str(out)], check=True)
     return out
 

@@ -2,7 +2,8 @@
 
 Runs in .venv-d3rlpy (benchmarks/setup_d3rlpy.sh), not in the project's venv. Settings
 are IQL's D4RL defaults (expectile 0.7, temperature 3, batch 256, lr 3e-4) and BC's
-d3rlpy defaults, with standardised observations for both.
+d3rlpy defaults, with standardised observations for both; `--antmaze` takes IQL's
+AntMaze settings instead (reward - 1, expectile 0.9, temperature 10).
 """
 
 from __future__ import annotations
@@ -24,6 +25,7 @@ def main() -> None:
     parser.add_argument("--steps", type=int, default=20_000)
     parser.add_argument("--seed", type=int, default=0)
     parser.add_argument("--out", type=Path, required=True, help="output directory")
+    parser.add_argument("--antmaze", action="store_true", help="IQL's AntMaze settings")
     args = parser.parse_args()
     with h5py.File(args.data, "r") as f:
         arrays = {
@@ -34,7 +36,7 @@ def main() -> None:
     dataset = d3rlpy.dataset.MDPDataset(
         observations=arrays["observations"].astype(np.float32),
         actions=arrays["actions"].astype(np.float32),
-        rewards=arrays["rewards"].astype(np.float32),
+        rewards=arrays["rewards"].astype(np.float32) - (1.0 if args.antmaze else 0.0),
         terminals=arrays["terminals"].astype(np.float32),
         timeouts=timeouts,
     )
@@ -46,8 +48,8 @@ def main() -> None:
             batch_size=256,
             actor_learning_rate=3e-4,
             critic_learning_rate=3e-4,
-            expectile=0.7,
-            weight_temp=3.0,
+            expectile=0.9 if args.antmaze else 0.7,
+            weight_temp=10.0 if args.antmaze else 3.0,
         )
     else:
         config = d3rlpy.algos.BCConfig(observation_scaler=scaler, batch_size=256)
