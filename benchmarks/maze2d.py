@@ -44,6 +44,7 @@ RESULTS = Path(__file__).parent / "results"
 def results_path(task: str) -> Path:
     return RESULTS / f"{get_task(task).domain}.json"
 
+
 # Planner variants by record name; "arrivals" variants use the earlier pipeline's run.
 VARIANTS: dict[str, PlannerConfig] = {
     "stp": PlannerConfig(),

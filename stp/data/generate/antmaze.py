@@ -175,3 +175,44 @@ def commanded_goal_success(next_xy: np.ndarray, goals: np.ndarray, ends: np.ndar
     first = np.r_[0, last[:-1] + 1]
     hits = (np.linalg.norm(next_xy - goals, axis=1) <= D4RL_GOAL_RADIUS).astype(np.int8)
     return float((np.maximum.reduceat(hits, first) > 0).mean())
+
+
+def waypoint_following_success(
+    policy: SAC,
+    maze: str,
+    episodes: int,
+    seed: int,
+    action_noise: float = 0.0,
+    episode_length: int = 1000,
+) -> tuple[float, float]:
+    """How well the collecting ant follows BFS waypoints on D4RL's evaluation task.
+
+    Episodes start at cell (1, 1) with the goal at the evaluation cell (D4RL's protocol,
+    the episode ending on arrival); returns the success rate and the mean steps of the
+    successful episodes (NaN if none).
+    """
+    rng = np.random.default_rng(seed)
+    layout = ANTMAZE_LAYOUTS[maze]
+    envs = [AntMazeEnv(layout) for _ in range(episodes)]
+    navigators = [BFSWaypoints(layout, np.random.default_rng(rng.integers(2**63))) for _ in envs]
+    obs = np.stack([env.reset(seed=seed + i)[0] for i, env in enumerate(envs)])
+    done = np.zeros(episodes, dtype=bool)
+    arrival = np.full(episodes, np.nan)
+    for step in range(episode_length):
+        directions = np.empty((episodes, 2))
+        for i in range(episodes):
+            offset = navigators[i].waypoint(obs[i, :2], layout.goal_cell, envs[i].goal)
+            offset = offset - obs[i, :2]
+            directions[i] = offset / max(float(np.linalg.norm(offset)), 1e-6)
+        actions, _ = policy.predict(direction_frame(obs[:, 2:], directions), True)
+        actions = np.clip(actions + rng.normal(0.0, action_noise, actions.shape), -1.0, 1.0)
+        for i in np.flatnonzero(~done):
+            obs[i], _, terminated, _, _ = envs[i].step(actions[i])
+            if terminated:
+                done[i], arrival[i] = True, step + 1
+        if done.all():
+            break
+    for env in envs:
+        env.close()
+    mean_steps = float(np.nanmean(arrival)) if done.any() else float("nan")
+    return float(done.mean()), mean_steps
