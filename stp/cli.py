@@ -53,6 +53,14 @@ DataCommand = (
 
 
 @dataclass
+class Runtime:
+    """Where and how a command computes: not part of the run, so a run moves between devices."""
+
+    device: str = "auto"  # auto (CUDA if present, else CPU), cpu, cuda, cuda:N or mps
+    bf16: bool = False  # bf16 autocast of the training forward passes; CUDA only, refused elsewhere
+
+
+@dataclass
 class EvalOptions:
     episodes: int = 150  # evaluation episodes (the paper: 150 seeds)
     parallel: int = 50  # environments stepped together (one planner call for all)
@@ -60,7 +68,7 @@ class EvalOptions:
     plot: bool = True  # draw maze pictures of a few episodes (mazes only)
 
 
-def _evaluate(run_dir: Path, planner: PlannerConfig, options: EvalOptions) -> Path:
+def _evaluate(run_dir: Path, planner: PlannerConfig, options: EvalOptions, device: str) -> Path:
     """Evaluate, print the score table (before any file is written), return the JSON path."""
     from stp.evaluation.evaluate import evaluate_run
 
@@ -72,6 +80,7 @@ def _evaluate(run_dir: Path, planner: PlannerConfig, options: EvalOptions) -> Pa
         options.parallel,
         plot=options.plot,
         announce=print,
+        device=device,
     )
     return out
 
@@ -119,20 +128,27 @@ def data_command(command: tyro.conf.OmitArgPrefixes[DataCommand]) -> None:
 def train_command(
     config: Annotated[TrainConfig, tyro.conf.arg(name="")] = TrainConfig(),  # noqa: B008
     resume: Path | None = None,
+    runtime: Annotated[Runtime, tyro.conf.arg(name="")] = Runtime(),  # noqa: B008
 ) -> Path:
     """Train the shortcut planner, critic and inverse dynamics of TASK in one stage.
 
     With --resume RUN_DIR the run's saved config is used and TASK and the other options
-    are ignored, except --steps, which moves the run's end (to train it further).
+    are ignored, except --steps, which moves the run's end (to train it further), and
+    --device / --bf16, which say where it runs. Under `torchrun --nproc-per-node N -m stp
+    train ...` it trains data-parallel: --batch-size is per process, so the global batch
+    is N x --batch-size.
     """
     from stp.training.config import resolve_config
+    from stp.training.distributed import launched_rank
     from stp.training.trainer import resume_training, train
 
+    device, bf16 = runtime.device, runtime.bf16
     if resume is not None:
-        run_dir = resume_training(resume, config.steps)
+        run_dir = resume_training(resume, config.steps, device=device, bf16=bf16)
     else:
-        run_dir = train(resolve_config(config))
-    print(f"run directory: {run_dir}")
+        run_dir = train(resolve_config(config), device=device, bf16=bf16)
+    if launched_rank() == 0:
+        print(f"run directory: {run_dir}")
     return run_dir
 
 
@@ -140,27 +156,37 @@ def evaluate_command(
     run_dir: tyro.conf.Positional[Path],
     planner: Annotated[PlannerConfig, tyro.conf.arg(name="")] = PlannerConfig(),  # noqa: B008
     options: Annotated[EvalOptions, tyro.conf.arg(name="")] = EvalOptions(),  # noqa: B008
+    device: str = "auto",  # auto (CUDA if present, else CPU), cpu, cuda, cuda:N or mps
 ) -> None:
     """Evaluate a run: D4RL-normalised score (mean ± s.e.), returns, success rate."""
-    print(f"results: {_evaluate(run_dir, planner, options)}")
+    from stp.training.distributed import refuse_torchrun
+
+    refuse_torchrun("evaluate")
+    print(f"results: {_evaluate(run_dir, planner, options, device)}")
 
 
 def run_command(
     config: Annotated[TrainConfig, tyro.conf.arg(name="")] = TrainConfig(),  # noqa: B008
     planner: Annotated[PlannerConfig, tyro.conf.arg(prefix_name=True)] = PlannerConfig(),  # noqa: B008
     evaluation: EvalOptions = EvalOptions(episodes=50),  # noqa: B008
+    runtime: Annotated[Runtime, tyro.conf.arg(name="")] = Runtime(),  # noqa: B008
 ) -> None:
     """The main job: generate data if absent, train, evaluate, print the score table.
 
     It evaluates 50 episodes by default so that it finishes in minutes on a CPU; pass
     --evaluation.episodes 150 for the paper's protocol. An interrupted run resumes.
+    --device applies to training and evaluation alike.
     """
     from stp.data.sources import generate_if_missing
+    from stp.device import check_bf16, resolve_device
     from stp.tasks import get_task
     from stp.training.config import resolve_config
+    from stp.training.distributed import refuse_torchrun
     from stp.training.run_dir import resumes
     from stp.training.trainer import train
 
+    refuse_torchrun("run")
+    check_bf16(runtime.bf16, resolve_device(runtime.device))  # before minutes of data
     tick = time.perf_counter()
     config = resolve_config(config)
     resume = resumes(config)  # checked before minutes of data generation
@@ -168,9 +194,9 @@ def run_command(
     if data.source == "generated" and data.path is None and data.minari_id is None:
         generate_if_missing(get_task(config.task), data.num_transitions, data.seed, data.data_dir)
     generated = time.perf_counter()
-    run_dir = train(config, resume=resume)
+    run_dir = train(config, resume=resume, device=runtime.device, bf16=runtime.bf16)
     trained = time.perf_counter()
-    out = _evaluate(run_dir, planner, evaluation)
+    out = _evaluate(run_dir, planner, evaluation, runtime.device)
     done = time.perf_counter()
     print(f"run directory: {run_dir} (results: {out})")
     print(

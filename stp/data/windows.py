@@ -10,7 +10,7 @@ Batches are gathered with one vectorised index, no Python loop per sample.
 
 from __future__ import annotations
 
-from dataclasses import dataclass
+from dataclasses import dataclass, field
 
 import numpy as np
 import torch
@@ -24,6 +24,10 @@ class Normalizer:
 
     mean: np.ndarray  # (obs_dim,)
     std: np.ndarray  # (obs_dim,)
+    # (mean, std) as tensors per device, made once: planning normalises every step on it.
+    _on_device: dict[torch.device, tuple[torch.Tensor, torch.Tensor]] = field(
+        default_factory=dict, init=False, repr=False, compare=False
+    )
 
     @classmethod
     def fit(cls, observations: np.ndarray) -> Normalizer:
@@ -35,14 +39,20 @@ class Normalizer:
         return cls(mean, std)
 
     def normalize(self, x: torch.Tensor) -> torch.Tensor:
-        return (x - torch.as_tensor(self.mean, device=x.device)) / torch.as_tensor(
-            self.std, device=x.device
-        )
+        mean, std = self._tensors(x.device)
+        return (x - mean) / std
 
     def unnormalize(self, x: torch.Tensor) -> torch.Tensor:
-        return x * torch.as_tensor(self.std, device=x.device) + torch.as_tensor(
-            self.mean, device=x.device
-        )
+        mean, std = self._tensors(x.device)
+        return x * std + mean
+
+    def _tensors(self, device: torch.device) -> tuple[torch.Tensor, torch.Tensor]:
+        if device not in self._on_device:
+            self._on_device[device] = (
+                torch.as_tensor(self.mean, device=device),
+                torch.as_tensor(self.std, device=device),
+            )
+        return self._on_device[device]
 
     def state_dict(self) -> dict[str, list[float]]:
         return {"mean": self.mean.tolist(), "std": self.std.tolist()}
@@ -168,6 +178,14 @@ class WindowDataset:
     def __len__(self) -> int:
         return self._num_steps
 
+    def to(self, device: torch.device | str) -> WindowDataset:
+        """Move the gathered-from tensors to `device`, so batches are drawn there (with a
+        generator on the same device) and no batch is ever copied from the host."""
+        tensors = ("_states", "_actions", "_returns", "_episode_last", "_pad_index", "_offsets")
+        for name in (*tensors, "_id_steps"):
+            setattr(self, name, getattr(self, name).to(device))
+        return self
+
     def window_indices(self, starts: torch.Tensor) -> torch.Tensor:
         """(B,) window starts -> (B, H) state rows; past the episode's end, its padding row."""
         index = starts[:, None] + self._offsets
@@ -175,9 +193,10 @@ class WindowDataset:
         return torch.where(past, self._pad_index[starts][:, None], index)
 
     def sample(self, batch_size: int, generator: torch.Generator) -> WindowBatch:
-        starts = torch.randint(len(self), (batch_size,), generator=generator)
+        device = self._states.device
+        starts = torch.randint(len(self), (batch_size,), generator=generator, device=device)
         windows = self._states[self.window_indices(starts)]
-        pick = torch.randint(len(self._id_steps), (batch_size,), generator=generator)
+        pick = torch.randint(len(self._id_steps), (batch_size,), generator=generator, device=device)
         k = self._id_steps[pick]
         return WindowBatch(
             windows=windows,

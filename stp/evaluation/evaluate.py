@@ -9,7 +9,10 @@ import tempfile
 from collections.abc import Callable
 from pathlib import Path
 
+import torch
+
 from stp.atomic import atomic_write
+from stp.device import resolve_device
 from stp.envs.layouts import task_layout
 from stp.envs.rollout import rollout
 from stp.evaluation.plots import plot_rollouts
@@ -33,15 +36,18 @@ def evaluate_run(
     plot: bool = True,
     progress: bool = True,
     announce: Callable[[str], object] | None = None,
+    device: str | torch.device = "cpu",
 ) -> tuple[ScoreSummary, Path]:
     """Evaluate `run_dir`'s last checkpoint; returns the summary and the JSON file written.
 
     `announce` (e.g. `print`) gets the score table before anything is written, so a score
     is never lost to a failed write; the results folder is checked for writing first.
+    `device` is where the planner runs (any device, whichever one trained the run).
     """
     if episodes < 1 or parallel < 1:
         raise ValueError(f"need --episodes >= 1 and --parallel >= 1, got {episodes}, {parallel}")
-    run = load_run(Path(run_dir))
+    device = resolve_device(device)  # a wrong --device fails before anything is read
+    run = load_run(Path(run_dir), device)
     out_dir = Path(run_dir) / "eval"
     check_writable(out_dir)
     probe = run.task.make_env()
@@ -53,7 +59,7 @@ def evaluate_run(
             f"{run.task.env_id} gives {env_dim}; train on data from this environment"
         )
     planner = planner.resolve(run.task)
-    check_memory(planner, min(parallel, episodes), run.horizon, len(run.normalizer.mean))
+    check_memory(planner, min(parallel, episodes), run.horizon, len(run.normalizer.mean), device)
     label = planner.label()
     record = (0, run.task.episode_length // 4) if plot else ()
 
@@ -138,14 +144,24 @@ def check_writable(folder: Path) -> None:
         ) from None
 
 
-def check_memory(planner: PlannerConfig, environments: int, horizon: int, obs_dim: int) -> None:
-    """Refuse a candidate count whose plans alone would not fit in this machine's memory."""
+def check_memory(
+    planner: PlannerConfig,
+    environments: int,
+    horizon: int,
+    obs_dim: int,
+    device: torch.device | None = None,
+) -> None:
+    """Refuse a candidate count whose plans alone would not fit in the device's memory
+    (this machine's, or the GPU's when planning on CUDA)."""
     plans = environments * (planner.candidates or 1)
     needed = 4 * plans * horizon * obs_dim * 4  # float32 noise, start, plans and a copy
-    total = os.sysconf("SC_PAGE_SIZE") * os.sysconf("SC_PHYS_PAGES")
+    if device is not None and device.type == "cuda":
+        total, where = torch.cuda.get_device_properties(device).total_memory, f"{device}'s"
+    else:
+        total, where = os.sysconf("SC_PAGE_SIZE") * os.sysconf("SC_PHYS_PAGES"), "this machine's"
     if needed > total // 2:
         raise EvaluationError(
             f"--candidates {planner.candidates} with --parallel {environments} needs about "
-            f"{needed / 2**30:.0f} GiB for the candidate plans, more than half of this "
-            f"machine's {total / 2**30:.0f} GiB; lower --candidates or --parallel"
+            f"{needed / 2**30:.0f} GiB for the candidate plans, more than half of {where} "
+            f"{total / 2**30:.0f} GiB; lower --candidates or --parallel"
         )

@@ -55,21 +55,22 @@ def sample_half_steps(
     n: int, config: ShortcutObjectiveConfig, generator: torch.Generator
 ) -> tuple[torch.Tensor, torch.Tensor]:
     """(half step d, time t) for n bootstrap rows, with t + 2d <= 1."""
-    u = torch.rand(n, generator=generator)
+    device = generator.device  # drawn where the generator lives: no host-device copy
+    u = torch.rand(n, generator=generator, device=device)
     if config.step_sampling == "loguniform":
         log_lo, log_hi = torch.log(torch.tensor(config.min_step)), torch.log(torch.tensor(0.5))
         d = torch.exp(log_lo + u * (log_hi - log_lo))
-        t = torch.rand(n, generator=generator) * (1.0 - 2.0 * d)
+        t = torch.rand(n, generator=generator, device=device) * (1.0 - 2.0 * d)
         return d, t
     levels = round(-torch.log2(torch.tensor(config.min_step)).item())
-    dyadic = 2.0 ** -torch.arange(1, levels + 1, dtype=torch.float32)  # 1/2 .. min_step
+    dyadic = 2.0 ** -torch.arange(1, levels + 1, dtype=torch.float32, device=device)
     grid = dyadic
     if config.step_sampling == "dyadic+thirds":
         grid = torch.cat([dyadic, dyadic / 3.0])  # 2d in {2^-j} and {3^-1 2^-j}
-    d = grid[torch.randint(len(grid), (n,), generator=generator)]
+    d = grid[torch.randint(len(grid), (n,), generator=generator, device=device)]
     # t on the grid of multiples of d with t + 2d <= 1, as in the reference code.
     slots = torch.floor((1.0 - 2.0 * d) / d + 1e-6) + 1
-    t = torch.floor(torch.rand(n, generator=generator) * slots) * d
+    t = torch.floor(torch.rand(n, generator=generator, device=device) * slots) * d
     return d, t
 
 
@@ -87,10 +88,11 @@ def shortcut_targets(
     """
     batch = x_1.shape[0]
     n_boot = round(batch * config.bootstrap_fraction) if config.lambda_sc > 0 else 0
-    x_0 = torch.randn(x_1.shape, generator=generator)
+    device = x_1.device  # the generator's too: every draw stays on the device
+    x_0 = torch.randn(x_1.shape, generator=generator, device=device)
 
-    t = torch.rand(batch, generator=generator)
-    d = torch.zeros(batch)
+    t = torch.rand(batch, generator=generator, device=device)
+    d = torch.zeros(batch, device=device)
     if n_boot:
         half, t_boot = sample_half_steps(n_boot, config, generator)
         t[:n_boot] = t_boot
@@ -109,7 +111,7 @@ def shortcut_targets(
         target = target.clone()
         target[:n_boot] = torch.clamp((v1 + v2) / 2, -config.target_clip, config.target_clip)
         d[:n_boot] = 2 * half
-    bootstrap = torch.arange(batch) < n_boot
+    bootstrap = torch.arange(batch, device=device) < n_boot
     return ShortcutTargets(x_t=x_t, t=t, d=d, target=target, bootstrap=bootstrap)
 
 
@@ -120,6 +122,6 @@ def shortcut_loss(
     error = ((prediction - targets.target)[:, 1:] ** 2).mean(dim=(1, 2))  # (B,)
     boot = targets.bootstrap
     fm = error[~boot].mean()
-    sc = error[boot].mean() if boot.any() else torch.zeros(())
+    sc = error[boot].mean() if boot.any() else error.new_zeros(())
     total = fm + lambda_sc * sc
     return total, {"loss_fm": fm.item(), "loss_sc": sc.item()}

@@ -15,6 +15,7 @@ from __future__ import annotations
 import dataclasses
 import sys
 from dataclasses import dataclass
+from functools import cached_property
 from typing import Literal
 
 import numpy as np
@@ -93,13 +94,32 @@ def _require(ok: bool, what: str) -> None:
 
 @dataclass
 class PlanStep:
-    """What one planning step decided, for N environments (unnormalised states)."""
+    """What one planning step decided, for N environments (unnormalised states).
+
+    Only the actions are copied to the host at every step; the candidates, scores and
+    choices stay on the planner's device until read (plots read a few steps' only).
+    """
 
     actions: np.ndarray  # (N, act_dim)
-    candidates: np.ndarray  # (N, C, H, obs_dim)
-    scores: np.ndarray  # (N, C)
-    best: np.ndarray  # (N,) index of the selected candidate
+    candidate_plans: torch.Tensor  # (N, C, H, obs_dim) on the planner's device
+    candidate_scores: torch.Tensor  # (N, C)
+    chosen: torch.Tensor  # (N,)
     feasible: np.ndarray | None = None  # (N, C) bool: Psi = 0 (None without a wall penalty)
+
+    @cached_property
+    def candidates(self) -> np.ndarray:
+        """(N, C, H, obs_dim) every candidate plan."""
+        return self.candidate_plans.cpu().numpy()
+
+    @cached_property
+    def scores(self) -> np.ndarray:
+        """(N, C) critic value minus the weighted wall penalty."""
+        return self.candidate_scores.cpu().numpy()
+
+    @cached_property
+    def best(self) -> np.ndarray:
+        """(N,) index of the selected candidate."""
+        return self.chosen.cpu().numpy()
 
 
 class STPPlanner:
@@ -119,6 +139,8 @@ class STPPlanner:
         self.steps: int = config.sampling_steps  # type: ignore[assignment]
         self.candidates: int = config.candidates  # type: ignore[assignment]
         self.model = run.networks.sampling_model
+        # Where the run's networks are (load_run's device): noise and plans are made there.
+        self.device = next(run.networks.parameters()).device
         smallest = (1.0 - config.warm_start_t if config.warm_start else 1.0) / self.steps
         if run.step_conditioned and smallest < run.min_trained_step:
             print(
@@ -129,8 +151,8 @@ class STPPlanner:
             )
         layout = task_layout(run.task)
         self.layout = layout if config.feasibility else None
-        self.action_low = torch.as_tensor(action_low, dtype=torch.float32)
-        self.action_high = torch.as_tensor(action_high, dtype=torch.float32)
+        self.action_low = torch.as_tensor(action_low, dtype=torch.float32, device=self.device)
+        self.action_high = torch.as_tensor(action_high, dtype=torch.float32, device=self.device)
         # One noise stream per environment (seeded noise_seed + j), so an episode's
         # result does not depend on which other episodes share its batch.
         self.generators: list[torch.Generator] = []
@@ -147,12 +169,16 @@ class STPPlanner:
     def act(self, observations: np.ndarray) -> PlanStep:
         """observations (N, obs_dim) -> actions and the plans behind them."""
         n, c, h = len(observations), self.candidates, self.run.horizon
-        state = self.run.normalizer.normalize(torch.as_tensor(observations, dtype=torch.float32))
+        observations_t = torch.as_tensor(observations, dtype=torch.float32, device=self.device)
+        state = self.run.normalizer.normalize(observations_t)
         while len(self.generators) < n:
             seed = self.config.noise_seed + len(self.generators)
-            self.generators.append(torch.Generator().manual_seed(seed))
+            self.generators.append(torch.Generator(device=self.device).manual_seed(seed))
         noise = torch.cat(
-            [torch.randn((c, h, state.shape[1]), generator=g) for g in self.generators[:n]]
+            [
+                torch.randn((c, h, state.shape[1]), generator=g, device=self.device)
+                for g in self.generators[:n]
+            ]
         )  # (N*C, H, D)
         if self.config.warm_start and self.previous is not None:
             previous = self.previous
@@ -179,22 +205,23 @@ class STPPlanner:
         feasible = None
         if self.layout is not None:
             mode = self.config.feasibility_mode
-            penalty = feasibility_penalty(self.layout, plans_raw[..., :2].numpy(), mode)
+            # The wall map is checked in numpy: the one copy back besides the actions.
+            penalty = feasibility_penalty(self.layout, plans_raw[..., :2].cpu().numpy(), mode)
             feasible = penalty == 0
             self.decisions += n
             self.decisions_without_feasible += int((~feasible.any(axis=1)).sum())
             scores = scores - self.config.feasibility_weight * torch.as_tensor(
-                penalty, dtype=scores.dtype
+                penalty, dtype=scores.dtype, device=self.device
             )
         best = scores.argmax(dim=1)  # (N,)
-        chosen = plans.view(n, c, h, -1)[torch.arange(n), best]  # (N, H, D)
+        chosen = plans.view(n, c, h, -1)[torch.arange(n, device=self.device), best]  # (N, H, D)
         actions = self.run.networks.inverse_dynamics(chosen[:, 0], chosen[:, 1])
         actions = torch.clamp(actions, self.action_low, self.action_high)
         self.previous = chosen
         return PlanStep(
-            actions=actions.numpy().astype(np.float64),
-            candidates=plans_raw.numpy(),
-            scores=scores.numpy(),
-            best=best.numpy(),
+            actions=actions.cpu().numpy().astype(np.float64),
+            candidate_plans=plans_raw,
+            candidate_scores=scores,
+            chosen=best,
             feasible=feasible,
         )

@@ -50,13 +50,13 @@ def sample_plans(
     d_model = d if condition_on_step and d >= min_trained_step else 0.0
     grouped = hasattr(model, "condition") and hasattr(model, "velocity")
     rows = groups if grouped else groups * per_group
-    d_cond = torch.full((rows,), d_model)
+    d_cond = torch.full((rows,), d_model, device=state.device)
     cond_state = state if grouped else state.repeat_interleave(per_group, dim=0)
     x = x_start.clone()
     held = x.view(groups, per_group, *x.shape[1:])  # token 0 of every plan, by group
     held[:, :, 0] = state[:, None]
     for i in range(steps):
-        t = torch.full((rows,), t_start + i * d)
+        t = torch.full((rows,), t_start + i * d, device=state.device)
         if grouped:
             velocity = model.velocity(x, model.condition(t, d_cond, cond_state))
         else:

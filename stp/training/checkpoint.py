@@ -32,6 +32,7 @@ def save_checkpoint(path: Path, payload: dict[str, Any]) -> None:
 
 
 def load_checkpoint(path: Path) -> dict[str, Any]:
+    """Read a checkpoint onto the CPU, whatever device wrote it; callers move what they use."""
     if not path.is_file():
         raise CheckpointError(f"{path}: no checkpoint here; train first with `stp train TASK`")
     try:
@@ -54,6 +55,9 @@ def _upgrade(payload: dict[str, Any]) -> dict[str, Any]:
     objective = payload["config"]["objective"]
     payload["meta"].setdefault("step_conditioned", objective["lambda_sc"] > 0)
     payload["meta"].setdefault("min_trained_step", 2 * objective["min_step"])
+    # Checkpoints from before data-parallel training and --device: one process, on the CPU.
+    payload["meta"].setdefault("world_size", 1)
+    payload["meta"].setdefault("generator_device", "cpu")
     return payload
 
 

@@ -38,7 +38,7 @@ class TrainConfig:
     task: tyro.conf.Positional[str] = "maze2d-umaze"  # task name from `stp tasks`
     preset: Literal["cpu", "paper"] = "cpu"  # network sizes, see PRESETS
     steps: int | None = None  # gradient steps; default: the task's train_steps
-    batch_size: int = 64  # windows per step
+    batch_size: int = 64  # windows per step and process (torchrun: world size x this in all)
     lr: float = 3e-4  # AdamW learning rate for all three networks
     weight_decay: float = 0.0  # AdamW weight decay
     grad_clip: float = 1.0  # global gradient-norm clip per network

@@ -7,7 +7,10 @@ import json
 from dataclasses import dataclass
 from pathlib import Path
 
+import torch
+
 from stp.data.windows import Normalizer
+from stp.device import resolve_device
 from stp.models.networks import STPNetworks
 from stp.tasks import TaskSpec, get_task
 from stp.training.checkpoint import CheckpointError, load_checkpoint
@@ -103,8 +106,9 @@ class TrainedRun:
     min_trained_step: float  # smallest d > 0 it was trained on; smaller steps run as d = 0
 
 
-def load_run(run_dir: Path) -> TrainedRun:
-    """Rebuild the networks of `run_dir` from its last checkpoint, in eval mode."""
+def load_run(run_dir: Path, device: str | torch.device = "cpu") -> TrainedRun:
+    """Rebuild the networks of `run_dir` from its last checkpoint, in eval mode on `device`
+    (any device: the checkpoint is read onto the CPU first, whichever device trained it)."""
     paths = RunPaths(Path(run_dir))
     config = read_config(paths.root)
     payload = load_checkpoint(paths.last)
@@ -119,7 +123,7 @@ def load_run(run_dir: Path) -> TrainedRun:
         relative_xy=meta["relative_xy"],
     )
     load_weights(networks, payload["networks"], paths)
-    networks.eval()
+    networks.to(resolve_device(device)).eval()
     return TrainedRun(
         task=task,
         networks=networks,

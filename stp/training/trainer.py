@@ -7,13 +7,21 @@ L_STP + L_critic + L_ID (the networks share no parameters: three regressions in 
 All randomness flows from one `torch.Generator` saved in every checkpoint, so a resumed
 run replays the same batches. Data are never generated here: `stp run` and
 `stp data generate` do that as their own step.
+
+Everything lives on the chosen device (windows, generator, networks, EMA copy), so a step
+copies no data between host and device. Under torchrun each rank draws its own batches
+from its own generator (seeded from the run seed and its rank, `rank_seed`), DDP averages
+the gradients, and rank 0 alone writes the run directory; a checkpoint keeps every
+rank's generator, so a run resumes exactly under the same world size.
 """
 
 from __future__ import annotations
 
 import csv
 import math
+import sys
 import time
+from contextlib import ExitStack
 from dataclasses import dataclass
 from pathlib import Path
 from typing import Any
@@ -25,13 +33,21 @@ from tqdm import tqdm
 from stp.data.checks import check_task_dimensions, check_windows
 from stp.data.sources import load_task_episodes
 from stp.data.windows import Normalizer, ReturnScaler, WindowBatch, WindowDataset
+from stp.device import check_bf16
 from stp.models.networks import STPNetworks
 from stp.objectives.critic import critic_loss
 from stp.objectives.inverse_dynamics import inverse_dynamics_loss
 from stp.objectives.shortcut import shortcut_loss, shortcut_targets
 from stp.tasks import TaskSpec, get_task
-from stp.training.checkpoint import check_compatible, load_checkpoint, save_checkpoint
+from stp.training.checkpoint import (
+    CheckpointError,
+    check_compatible,
+    load_checkpoint,
+    save_checkpoint,
+)
 from stp.training.config import TrainConfig, config_to_dict, is_resolved, resolve_config
+from stp.training.distributed import Ranks, process_group, rank_seed
+from stp.training.replicas import Replicas
 from stp.training.run_dir import (
     RunPaths,
     check_config_matches,
@@ -56,35 +72,62 @@ class TrainingState:
     optimizer: torch.optim.Optimizer
     generator: torch.Generator  # the one source of randomness: batches, noise, t and d
     step: int  # gradient steps taken
+    replicas: Replicas  # the networks as a step calls them: DDP replicas, bf16 autocast
+    ranks: Ranks  # this process's place in a data-parallel run (one rank without torchrun)
 
 
-def train(config: TrainConfig, resume: bool = False, progress: bool = True) -> Path:
+def train(
+    config: TrainConfig,
+    resume: bool = False,
+    progress: bool = True,
+    device: str | torch.device = "cpu",
+    bf16: bool = False,
+) -> Path:
     """Train all three networks of `config`; returns the run directory.
 
     `resume` continues the run in `config.run_dir` from its last checkpoint (see
     `run_dir.resumes` and `resume_training`); without it the directory must be new.
+    `device` (auto, cpu, cuda, cuda:N, mps) and `bf16` (autocast, CUDA only) say how it
+    runs, not what it is: neither is saved in the config, and a run resumes on any device.
+    Under torchrun this process is one rank of a data-parallel run.
     """
     if not is_resolved(config):
         config = resolve_config(config)
     task = get_task(config.task)
     paths = RunPaths(Path(config.run_dir))  # type: ignore[arg-type]
-    with run_lock(paths.root):
-        return _train(config, task, paths, resume, progress)
+    with process_group(device) as ranks, ExitStack() as held:
+        check_bf16(bf16, ranks.device)
+
+        def open_run() -> dict[str, Any] | None:
+            # Rank 0 holds the run directory's lock for the whole run and reads its checkpoint.
+            held.enter_context(run_lock(paths.root))
+            payload = restore(paths, config, ranks.world_size) if resume else None
+            if payload is None and paths.last.exists():
+                raise FileExistsError(
+                    f"{paths.root} already holds a run; continue it with "
+                    f"`stp train --resume {paths.root}` or choose another --run-dir"
+                )
+            return payload
+
+        payload = ranks.from_rank0(open_run)
+        return _train(config, task, paths, payload, progress, ranks, bf16)
 
 
 def _train(
-    config: TrainConfig, task: TaskSpec, paths: RunPaths, resume: bool, progress: bool
+    config: TrainConfig,
+    task: TaskSpec,
+    paths: RunPaths,
+    payload: dict[str, Any] | None,
+    progress: bool,
+    ranks: Ranks,
+    bf16: bool,
 ) -> Path:
-    """`train`'s body, run while holding the run directory's lock."""
-    # 1. Restore: the checkpoint keeps the statistics the run was started with.
-    payload = restore(paths, config) if resume else None
-    if payload is None and paths.last.exists():
-        raise FileExistsError(
-            f"{paths.root} already holds a run; continue it with "
-            f"`stp train --resume {paths.root}` or choose another --run-dir"
-        )
+    """`train`'s body, run while rank 0 holds the run directory's lock.
 
-    # 2. Data: windows, critic targets and inverse-dynamics tuples.
+    `payload` is the checkpoint to resume from (None for a new run), read by rank 0; the
+    checkpoint keeps the statistics the run was started with.
+    """
+    # 1. Data: windows, critic targets and inverse-dynamics tuples (every rank loads them).
     episodes = load_task_episodes(
         task,
         source=config.data.source,
@@ -113,11 +156,12 @@ def _train(
         terminal_penalty=task.terminal_penalty,
         reward_shift=config.reward_shift,  # type: ignore[arg-type]
         rest_dims=task.velocity_dims if config.data.maze_paths == "goal" else (),
-    )
+    ).to(ranks.device)
 
-    # 3. Build: networks, optimiser and the generator, restored when resuming.
-    state = build(config, task, dataset, payload)
-    write_config(paths, config)
+    # 2. Build: networks, optimiser and the generator, restored when resuming.
+    state = build(config, task, dataset, payload, ranks, bf16)
+    if ranks.writes:
+        write_config(paths, config)
     meta = {
         "task": task.name,
         "obs_dim": dataset.obs_dim,
@@ -129,17 +173,20 @@ def _train(
         # What inference needs to know about the objective, so planning never reads it.
         "step_conditioned": config.objective.lambda_sc > 0,
         "min_trained_step": 2 * config.objective.min_step,
+        # How it was trained: resuming needs the same world size (one generator per rank).
+        "world_size": ranks.world_size,
+        "generator_device": ranks.device.type,
     }
 
-    # 4. Step, log, checkpoint.
+    # 3. Step, log, checkpoint.
     steps: int = config.steps  # type: ignore[assignment]
-    with TrainingLog(paths, state.step) as log:
+    with TrainingLog(paths, state.step) if ranks.writes else SilentLog() as log:
         bar = tqdm(
             range(state.step, steps),
             initial=state.step,
             total=steps,
             desc=f"train {task.name}",
-            disable=not progress,
+            disable=not (progress and ranks.writes),
         )
         for step in bar:
             batch = dataset.sample(config.batch_size, state.generator)
@@ -160,20 +207,39 @@ def _train(
                     sps=f"{rate:.1f}",
                 )
             if done % config.checkpoint_every == 0 or done == steps:
-                snapshot = checkpoint(state, meta, config, dataset)
-                save_checkpoint(paths.last, snapshot)
-                if done % config.checkpoint_every == 0:
-                    save_checkpoint(paths.periodic(done), snapshot)
+                # Every rank hands its generator in; rank 0 writes them all.
+                generators = ranks.gather(state.generator.get_state())
+                if ranks.writes:
+                    snapshot = checkpoint(state, meta, config, dataset, generators)
+                    save_checkpoint(paths.last, snapshot)
+                    if done % config.checkpoint_every == 0:
+                        save_checkpoint(paths.periodic(done), snapshot)
+    ranks.barrier()  # no rank returns before rank 0 has written the last checkpoint
     return paths.root
 
 
-def resume_training(run_dir: Path, steps: int | None = None, progress: bool = True) -> Path:
-    """Continue the run in `run_dir` with its saved config; `steps` moves its end."""
-    return train(resolve_config(resume_config(run_dir, steps)), resume=True, progress=progress)
+def resume_training(
+    run_dir: Path,
+    steps: int | None = None,
+    progress: bool = True,
+    device: str | torch.device = "cpu",
+    bf16: bool = False,
+) -> Path:
+    """Continue the run in `run_dir` with its saved config; `steps` moves its end.
+
+    On any device; under torchrun rank 0 reads the config and shares it.
+    """
+    with process_group(device) as ranks:
+        config = ranks.from_rank0(lambda: resolve_config(resume_config(run_dir, steps)))
+        return train(config, resume=True, progress=progress, device=device, bf16=bf16)
 
 
-def restore(paths: RunPaths, config: TrainConfig) -> dict[str, Any] | None:
-    """The last checkpoint of the run to resume (None if it has none yet)."""
+def restore(paths: RunPaths, config: TrainConfig, world_size: int = 1) -> dict[str, Any] | None:
+    """The last checkpoint of the run to resume (None if it has none yet).
+
+    Refused under another world size: each rank's generator and the global batch
+    (world size x --batch-size) are part of the run, so it would not continue the same run.
+    """
     if not paths.last.exists():
         return None
     payload = load_checkpoint(paths.last)
@@ -183,13 +249,34 @@ def restore(paths: RunPaths, config: TrainConfig) -> dict[str, Any] | None:
             f"{paths.root} is already at step {payload['meta']['step']}; "
             "--steps must be at least that"
         )
+    trained_by = payload["meta"]["world_size"]
+    if trained_by != world_size:
+        how = (
+            "without torchrun"
+            if trained_by == 1
+            else f"with torchrun --nproc-per-node {trained_by}"
+        )
+        raise CheckpointError(
+            f"{paths.last}: this run was trained by {trained_by} process(es) (global batch "
+            f"{trained_by} x {config.batch_size}), not {world_size}; resume it {how} (in "
+            "total), or start a new --run-dir"
+        )
     return payload
 
 
 def build(
-    config: TrainConfig, task: TaskSpec, dataset: WindowDataset, payload: dict[str, Any] | None
+    config: TrainConfig,
+    task: TaskSpec,
+    dataset: WindowDataset,
+    payload: dict[str, Any] | None,
+    ranks: Ranks,
+    bf16: bool = False,
 ) -> TrainingState:
-    """Fresh networks seeded by `config.seed`, or the checkpoint's state when resuming."""
+    """Fresh networks seeded by `config.seed`, or the checkpoint's state when resuming.
+
+    The networks are made (and restored) on the CPU, so their initial weights do not depend
+    on the device, then moved to `ranks.device` before the optimiser is made.
+    """
     torch.manual_seed(config.seed)
     networks = STPNetworks(
         dataset.obs_dim,
@@ -199,18 +286,47 @@ def build(
         ema_decay=config.ema_decay,
         relative_xy=task.relative_xy,
     )
+    if payload is not None:
+        load_weights(networks, payload["networks"], RunPaths(Path(config.run_dir)))  # type: ignore[arg-type]
+    networks.to(ranks.device)
     optimizer = torch.optim.AdamW(
         [{"params": p, "name": n} for n, p in networks.trainable_groups().items()],
         lr=config.lr,
         weight_decay=config.weight_decay,
     )
-    state = TrainingState(networks, optimizer, torch.Generator().manual_seed(config.seed), 0)
-    if payload is not None:
-        load_weights(networks, payload["networks"], RunPaths(Path(config.run_dir)))  # type: ignore[arg-type]
-        optimizer.load_state_dict(payload["optimizer"])
-        state.generator.set_state(payload["generator"])
-        state.step = payload["meta"]["step"]
-    return state
+    step = payload["meta"]["step"] if payload is not None else 0
+    generator = torch.Generator(device=ranks.device)
+    if payload is None:
+        generator.manual_seed(rank_seed(config.seed, ranks.rank))
+    else:
+        optimizer.load_state_dict(payload["optimizer"])  # moves its state to the device
+        restore_generator(generator, payload, config.seed, ranks.rank)
+    replicas = Replicas.of(networks, ranks.device, ranks.parallel, bf16)
+    return TrainingState(networks, optimizer, generator, step, replicas, ranks)
+
+
+def restore_generator(
+    generator: torch.Generator, payload: dict[str, Any], seed: int, rank: int
+) -> None:
+    """This rank's saved generator state; on another kind of device, a fresh stream.
+
+    A CPU generator's state does not fit a CUDA one (or the reverse), so a run resumed on
+    another device type goes on with a generator seeded from (seed, rank, step), and says so.
+    """
+    meta = payload["meta"]
+    if meta["generator_device"] == generator.device.type:
+        states = payload.get("generators") or [payload["generator"]]
+        generator.set_state(states[rank])
+        return
+    generator.manual_seed(rank_seed(seed, rank, meta["step"]))
+    if rank == 0:
+        print(
+            f"note: this run's random generator was on {meta['generator_device']}, this one is "
+            f"on {generator.device.type}; from step {meta['step']} batches and noise come "
+            "from a new stream of the same seed (the run goes on, but not bit for bit as it "
+            f"would on {meta['generator_device']})",
+            file=sys.stderr,
+        )
 
 
 def train_step(state: TrainingState, batch: WindowBatch, config: TrainConfig) -> dict[str, float]:
@@ -219,20 +335,22 @@ def train_step(state: TrainingState, batch: WindowBatch, config: TrainConfig) ->
     A non-finite total is returned without a step, so the caller can stop on it.
     """
     networks, objective = state.networks, config.objective
+    replicas = state.replicas  # the networks under DDP and bf16 autocast, where enabled
     condition = batch.windows[:, 0]  # (B, obs_dim) the current state s_k
     # Shortcut model: flow matching + self-consistency (objectives/shortcut.py). Its
     # bootstrap targets come from the EMA copy unless `ema_targets` is off.
-    teacher = networks.sampling_model if objective.ema_targets else networks.shortcut_model
+    teacher = replicas.ema_teacher if objective.ema_targets else replicas.online_teacher
     targets = shortcut_targets(batch.windows, condition, teacher, objective, state.generator)
-    prediction = networks.shortcut_model(targets.x_t, targets.t, targets.d, condition)
+    prediction = replicas.shortcut_model(targets.x_t, targets.t, targets.d, condition)
     loss_shortcut, terms = shortcut_loss(prediction, targets, objective.lambda_sc)
-    loss_critic = critic_loss(networks.critic, batch.windows, batch.returns)
+    loss_critic = critic_loss(replicas.critic, batch.windows, batch.returns)
     loss_id = inverse_dynamics_loss(
-        networks.inverse_dynamics, batch.id_states, batch.id_next_states, batch.id_actions
+        replicas.inverse_dynamics, batch.id_states, batch.id_next_states, batch.id_actions
     )
     loss = loss_shortcut + loss_critic + loss_id
     losses = {"loss": loss.item(), **terms, "loss_critic": loss_critic.item()}
     losses["loss_id"] = loss_id.item()
+    losses = state.ranks.mean_losses(losses)  # the global batch's; NaN on all ranks at once
     if not math.isfinite(losses["loss"]):
         return losses
 
@@ -247,15 +365,24 @@ def train_step(state: TrainingState, batch: WindowBatch, config: TrainConfig) ->
 
 
 def checkpoint(
-    state: TrainingState, meta: dict[str, Any], config: TrainConfig, dataset: WindowDataset
+    state: TrainingState,
+    meta: dict[str, Any],
+    config: TrainConfig,
+    dataset: WindowDataset,
+    generators: list[torch.Tensor],
 ) -> dict[str, Any]:
-    """What `save_checkpoint` writes: enough to resume exactly and to plan."""
+    """What `save_checkpoint` writes: enough to resume exactly and to plan.
+
+    `generators` holds every rank's generator state; rank 0's is also `generator`, so a
+    one-process checkpoint reads as before.
+    """
     return {
         "meta": {**meta, "step": state.step},
         "config": config_to_dict(config),
         "networks": state.networks.state_dict(),
         "optimizer": state.optimizer.state_dict(),
-        "generator": state.generator.get_state(),
+        "generator": generators[0],
+        **({"generators": generators} if len(generators) > 1 else {}),
         "normalizer": dataset.normalizer.state_dict(),
         "return_scaler": dataset.return_scaler.state_dict(),
     }
@@ -298,3 +425,16 @@ class TrainingLog:
     def __exit__(self, *exc: object) -> None:
         self.file.close()
         self.tensorboard.close()
+
+
+class SilentLog:
+    """The log of ranks other than 0: they write nothing (rank 0 logs the global batch)."""
+
+    def __enter__(self) -> SilentLog:
+        return self
+
+    def write(self, step: int, losses: dict[str, float]) -> float:
+        return 0.0
+
+    def __exit__(self, *exc: object) -> None:
+        pass
