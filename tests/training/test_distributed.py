@@ -176,3 +176,22 @@ def test_cuda_on_a_cpu_only_machine_is_one_line_error(capsys, tiny_config: Train
     assert exit_info.value.code == 2 and len(err.splitlines()) == 1
     assert "--device cuda: torch sees no CUDA GPU" in err and "use --device cpu" in err
     assert not Path(tiny_config.run_dir).exists()  # refused before anything was written
+
+
+def test_resume_on_another_device_type_goes_on_with_a_new_stream(
+    tiny_config: TrainConfig, capsys: pytest.CaptureFixture
+):
+    """A CUDA generator's state does not fit a CPU one: stands in for a GPU-trained run."""
+    from stp.training.trainer import train
+
+    run_dir = train(dataclasses.replace(tiny_config, steps=20), progress=False)
+    paths = RunPaths(run_dir)
+    payload = load_checkpoint(paths.last)
+    payload["meta"]["generator_device"] = "cuda"
+    payload["generator"] = torch.zeros(16, dtype=torch.uint8)  # a CUDA state's size
+    torch.save(payload, paths.last)
+    resume_training(run_dir, steps=30, progress=False)
+    err = capsys.readouterr().err
+    assert "generator was on cuda, this one is on cpu" in err and "from step 20" in err
+    resumed = load_checkpoint(paths.last)
+    assert resumed["meta"]["step"] == 30 and resumed["meta"]["generator_device"] == "cpu"
