@@ -20,12 +20,19 @@ from stp.training.trainer import train
 
 
 def trained(
-    task: str, name: str, lambda_sc: float, steps: int | None, root: Path, seed: int = 0
+    task: str,
+    name: str,
+    lambda_sc: float,
+    steps: int | None,
+    root: Path,
+    seed: int = 0,
+    device: str = "cpu",
 ) -> tuple[Path, float]:
     """Train (or resume) run `<root>/<task>-<name>`; returns it and its training seconds.
 
     `steps` None means the task's default length (`TaskSpec.train_steps`); a cached run
-    trained for another length is refused by `resumes` (pass another --root).
+    trained for another length is refused by `resumes` (pass another --root). `device`
+    is where it trains (not part of the run: a cached run is reused on any device).
     """
     run_dir = root / f"{task}-{name}"
     config = resolve_config(
@@ -42,18 +49,18 @@ def trained(
     resume = resumes(config)
     generate_if_missing(get_task(task), progress=False)
     tick = time.perf_counter()
-    train(config, resume=resume)
+    train(config, resume=resume, device=device)
     if not resume or not timing.exists():
         spent += time.perf_counter() - tick
         timing.write_text(json.dumps({"seconds": spent}) + "\n")
     return run_dir, spent
 
 
-def evaluated(run_dir: Path, planner: PlannerConfig, episodes: int) -> dict:
+def evaluated(run_dir: Path, planner: PlannerConfig, episodes: int, device: str = "cpu") -> dict:
     """The run's evaluation JSON for these settings, computed only if not there yet."""
     planner = planner.resolve(get_task(read_config(run_dir).task))
     cached = run_dir / "eval" / f"{planner.label()}-n{episodes}-seed0.json"
     if cached.exists():
         return json.loads(cached.read_text())
-    _, out = evaluate_run(run_dir, planner, episodes=episodes)
+    _, out = evaluate_run(run_dir, planner, episodes=episodes, device=device)
     return json.loads(out.read_text())

@@ -15,6 +15,13 @@ antmaze.json), one per (task, variant, protocol, episode seeds), replacing older
         --variants stp stp-no-warm-start stp-no-psi stp-k1-no-warm-start
     python benchmarks/maze2d.py --tasks antmaze-medium-play --seeds 0 1 2 \\
         --variants stp stp-no-warm-start
+
+The sweep is a set of jobs: one per task's data, one training per (task, seed, pipeline)
+and one evaluation per (task, variant, seed), each waiting for what it reads. Without
+--ray they run here one after another; with --ray (the optional extra, `pip install
+'stp[ray]'`) each is a Ray task that declares its CPUs and GPUs (--cpus-per-job,
+--gpus-per-job), on a local Ray instance (`--ray local`) or a cluster (`--ray auto`, with
+--root on a file system every node sees). The records are the same either way.
 """
 
 from __future__ import annotations
@@ -23,10 +30,13 @@ import argparse
 import dataclasses
 import json
 import time
+from dataclasses import dataclass
 from pathlib import Path
+from typing import Any
 
 import numpy as np
 from _common import OUT, table
+from _sweep import LocalJobs, Needs, RayJobs
 
 from stp.data.sources import generate_if_missing
 from stp.evaluation.evaluate import evaluate_run
@@ -34,7 +44,7 @@ from stp.evaluation.scores import standard_error
 from stp.planning.planner import PlannerConfig
 from stp.tasks import get_task
 from stp.training.checkpoint import load_checkpoint
-from stp.training.config import DataConfig, TrainConfig, resolve_config
+from stp.training.config import TrainConfig, resolve_config
 from stp.training.run_dir import RunPaths, resumes
 from stp.training.trainer import train
 
@@ -43,6 +53,7 @@ RESULTS = Path(__file__).parent / "results"
 
 def results_path(task: str) -> Path:
     return RESULTS / f"{get_task(task).domain}.json"
+
 
 # Planner variants by record name; "arrivals" variants use the earlier pipeline's run.
 VARIANTS: dict[str, PlannerConfig] = {
@@ -58,34 +69,131 @@ VARIANTS: dict[str, PlannerConfig] = {
 }
 
 
-def trained_run(task: str, seed: int, steps: int | None, root: Path, arrivals: bool) -> Path:
-    """Train (or resume, or reuse) one run; returns its directory."""
+def train_config(
+    task: str,
+    seed: int,
+    steps: int | None,
+    root: Path,
+    arrivals: bool,
+    base: TrainConfig | None = None,
+) -> TrainConfig:
+    """The resolved config of one run, `<root>/<task>[-arrivals]-seed<S>`.
+
+    `base` holds every other setting (the defaults when None; a test's tiny data and sizes).
+    """
+    base = base or TrainConfig()
     name = f"{task}-arrivals-seed{seed}" if arrivals else f"{task}-seed{seed}"
-    config = resolve_config(
-        TrainConfig(
+    return resolve_config(
+        dataclasses.replace(
+            base,
             task=task,
             steps=steps,
             seed=seed,
             run_dir=root / name,
-            data=DataConfig(maze_paths="arrivals" if arrivals else "goal"),
+            data=dataclasses.replace(base.data, maze_paths="arrivals" if arrivals else "goal"),
         )
     )
+
+
+def prepared_data(config: TrainConfig) -> Path | None:
+    """Job: generate the run's dataset if it is not on disk (one job per task, so that
+    trainings of several seeds never generate the same file at once)."""
+    data = config.data
+    if data.source != "generated" or data.path is not None:
+        return None
+    task = get_task(config.task)
+    return generate_if_missing(task, data.num_transitions, data.seed, data.data_dir, False)
+
+
+def trained_run(
+    config: TrainConfig, data_file: Path | None, device: str = "cpu", progress: bool = True
+) -> Path:
+    """Job: train (or resume, or reuse) one run; returns its directory.
+
+    `data_file` is the data job's result, passed so that this job waits for it.
+    """
+    run_dir = Path(config.run_dir)  # type: ignore[arg-type]
     resume = resumes(config)
-    if resume and load_checkpoint(RunPaths(root / name).last)["meta"]["step"] >= config.steps:
-        return root / name  # finished: no lock taken, so evaluations can run side by side
-    generate_if_missing(get_task(task), progress=False)
-    train(config, resume=resume)
-    return root / name
+    if resume and load_checkpoint(RunPaths(run_dir).last)["meta"]["step"] >= config.steps:  # type: ignore[operator]
+        return run_dir  # finished: no lock taken, so evaluations can run side by side
+    train(config, resume=resume, progress=progress, device=device)
+    return run_dir
 
 
-def evaluated(run_dir: Path, planner: PlannerConfig, episodes: int, seed: int) -> dict:
-    """The run's evaluation JSON for these settings, computed only if not there yet."""
+def evaluated(
+    run_dir: Path, planner: PlannerConfig, episodes: int, seed: int, device: str = "cpu"
+) -> dict:
+    """Job: the run's evaluation JSON for these settings, computed only if not there yet."""
     config = json.loads((run_dir / "config.json").read_text())
     planner = planner.resolve(get_task(config["task"]))
     cached = run_dir / "eval" / f"{planner.label()}-n{episodes}-seed{seed}.json"
     if not cached.exists():
-        evaluate_run(run_dir, planner, episodes=episodes, seed=seed, progress=False)
+        evaluate_run(run_dir, planner, episodes=episodes, seed=seed, progress=False, device=device)
     return json.loads(cached.read_text())
+
+
+@dataclass(frozen=True)
+class Sweep:
+    """Tasks x training seeds x planner variants, and how long each run trains and plays."""
+
+    tasks: list[str]
+    seeds: list[int]
+    variants: list[str]
+    steps: int | None  # training steps (None: the task's)
+    episodes: int
+    episode_seed: int  # first episode seed
+    root: Path | None  # run directories: <root>/<task>[-arrivals]-seed<S>; runs/<domain>
+
+
+def run_sweep(
+    sweep: Sweep,
+    jobs: LocalJobs | RayJobs,
+    device: str = "cpu",
+    needs: Needs = Needs(),  # noqa: B008
+    base: TrainConfig | None = None,
+) -> list[dict]:
+    """Every record of `sweep` (one per task, variant and protocol), its jobs run by `jobs`.
+
+    All jobs are submitted before any result is awaited, so Ray runs what it can at once.
+    """
+
+    def root(task: str) -> Path:
+        return sweep.root or Path("runs") / get_task(task).domain
+
+    configs = {
+        (task, seed, arrivals): train_config(task, seed, sweep.steps, root(task), arrivals, base)
+        for task in sweep.tasks
+        for arrivals in sorted({v == "stp-arrivals" for v in sweep.variants})
+        for seed in sweep.seeds
+    }
+    data = {}
+    for (task, _, _), config in configs.items():
+        if task not in data:
+            data[task] = jobs.submit(prepared_data, config, needs=Needs(cpus=1))
+    progress = isinstance(jobs, LocalJobs)  # no progress bars from Ray's workers
+    runs = {
+        key: jobs.submit(trained_run, config, data[key[0]], device, progress, needs=needs)
+        for key, config in configs.items()
+    }
+    evaluations: dict[tuple[str, str], list[Any]] = {}
+    for task in sweep.tasks:
+        for variant in sweep.variants:
+            evaluations[(task, variant)] = [
+                jobs.submit(
+                    evaluated,
+                    runs[(task, seed, variant == "stp-arrivals")],
+                    dataclasses.replace(VARIANTS[variant]),
+                    sweep.episodes,
+                    sweep.episode_seed,
+                    device,
+                    needs=needs,
+                )
+                for seed in sweep.seeds
+            ]
+    rows = []
+    for (task, variant), handles in evaluations.items():
+        rows += records(task, variant, jobs.gather(handles), sweep)
+    return rows
 
 
 def over_seeds(values: list[float]) -> tuple[float, float | None]:
@@ -93,7 +201,7 @@ def over_seeds(values: list[float]) -> tuple[float, float | None]:
     return mean, standard_error(np.asarray(values)) if len(values) > 1 else None
 
 
-def records(task: str, variant: str, results: list[dict], args: argparse.Namespace) -> list[dict]:
+def records(task: str, variant: str, results: list[dict], sweep: Sweep) -> list[dict]:
     """One record per protocol from the per-seed evaluation JSONs."""
     out = []
     for protocol, key in (("d4rl", "score_mean"), ("sticky", "sticky_score_mean")):
@@ -110,7 +218,7 @@ def records(task: str, variant: str, results: list[dict], args: argparse.Namespa
                 "score_se": None if se is None else round(se, 2),
                 "seeds": len(results),
                 "episodes": results[0]["episodes"],
-                "episode_seeds": f"{args.episode_seed}..{args.episode_seed + args.episodes - 1}",
+                "episode_seeds": f"{sweep.episode_seed}..{sweep.episode_seed + sweep.episodes - 1}",
                 "per_seed": [round(v, 2) for v in per_seed],
                 "success_rate": round(float(np.mean([r["success_rate"] for r in results])), 3),
                 "train_steps": results[0]["train_step"],
@@ -143,27 +251,44 @@ def main() -> None:
     )
     parser.add_argument("--root", type=Path, default=None, help="default: runs/<domain>")
     parser.add_argument("--no-save", action="store_true", help="print only (for tuning)")
+    parser.add_argument("--device", default="cpu", help="auto, cpu, cuda, cuda:N or mps")
+    parser.add_argument(
+        "--ray",
+        metavar="ADDRESS",
+        default=None,
+        help="run the jobs as Ray tasks: 'local' starts Ray here, 'auto' joins this "
+        "machine's cluster, or a cluster address (needs `pip install 'stp[ray]'`)",
+    )
+    parser.add_argument("--cpus-per-job", type=float, default=1.0, help="with --ray")
+    parser.add_argument(
+        "--gpus-per-job",
+        type=float,
+        default=None,
+        help="with --ray (fractions share a GPU); default 1 with --device cuda, else 0",
+    )
     args = parser.parse_args()
-    rows: list[dict] = []
-    for task in args.tasks:
-        for variant in args.variants:
-            arrivals = variant == "stp-arrivals"
-            results = []
-            root = args.root or Path("runs") / get_task(task).domain
-            for seed in args.seeds:
-                run_dir = trained_run(task, seed, args.steps, root, arrivals)
-                planner = dataclasses.replace(VARIANTS[variant])
-                results.append(evaluated(run_dir, planner, args.episodes, args.episode_seed))
-            new = records(task, variant, results, args)
-            rows += new
-            if not args.no_save:
-                merge(new, results_path(task))
-            for r in new:
-                print(
-                    f"{task} {variant} {r['protocol']}: {r['score_mean']} ± {r['score_se']} "
-                    f"({r['per_seed']})",
-                    flush=True,
-                )
+    sweep = Sweep(
+        args.tasks, args.seeds, args.variants, args.steps, args.episodes, args.episode_seed,
+        args.root,
+    )  # fmt: skip
+    gpus = args.gpus_per_job
+    if gpus is None:
+        gpus = 1.0 if args.device.startswith("cuda") else 0.0
+    jobs = LocalJobs() if args.ray is None else RayJobs(None if args.ray == "local" else args.ray)
+    try:
+        rows = run_sweep(sweep, jobs, args.device, Needs(args.cpus_per_job, gpus))
+    finally:
+        if isinstance(jobs, RayJobs):
+            jobs.close()
+    if not args.no_save:
+        for task in args.tasks:
+            merge([r for r in rows if r["task"] == task], results_path(task))
+    for r in rows:
+        print(
+            f"{r['task']} {r['variant']} {r['protocol']}: {r['score_mean']} ± {r['score_se']} "
+            f"({r['per_seed']})",
+            flush=True,
+        )
     shown = [{k: r[k] for k in ("task", "variant", "protocol", "score_mean", "score_se",
               "seeds", "episodes", "success_rate")} for r in rows]  # fmt: skip
     print(table(shown))
