@@ -31,6 +31,9 @@ def test_tasks_prints_the_registry(capsys):
         (["data", "generate", "maze2d-nowhere"], "unknown task 'maze2d-nowhere'"),
         (["data", "generate", "kitchen-mixed"], "maze2d, antmaze and locomotion"),
         (["evaluate", "/nonexistent/run"], "not a run directory"),
+        (["evaluate", "/nonexistent/run", "--device", "tpu"], "unknown --device 'tpu'"),
+        (["train", "maze2d-umaze", "--device", "cpu", "--bf16"], "--bf16 is offered on CUDA"),
+        (["run", "maze2d-umaze", "--device", "cpu", "--bf16"], "--bf16 is offered on CUDA"),
     ],
 )
 def test_bad_input_is_one_line_error(argv, message, capsys):
@@ -62,3 +65,14 @@ def test_train_on_missing_data_names_the_command_and_generates_nothing(tmp_path,
     assert len(err.splitlines()) == 1
     assert "not generated yet; run `stp data generate maze2d-medium --num-transitions" in err
     assert not (tmp_path / "data").exists() or not any((tmp_path / "data").iterdir())
+
+
+@pytest.mark.parametrize("command", ["evaluate", "run"])
+def test_one_process_commands_refuse_torchrun(command, monkeypatch, capsys):
+    monkeypatch.setenv("WORLD_SIZE", "2")
+    argv = [command, "/nonexistent/run"] if command == "evaluate" else [command, "maze2d-umaze"]
+    with pytest.raises(SystemExit) as exit_info:
+        main(argv)
+    err = capsys.readouterr().err.strip()
+    assert exit_info.value.code == 2 and len(err.splitlines()) == 1
+    assert f"`stp {command}` runs in one process, but torchrun started 2" in err
