@@ -158,4 +158,6 @@ def rank_seed(seed: int, rank: int, step: int = 0) -> int:
     """
     if rank == 0 and step == 0:
         return seed
-    return int(np.random.SeedSequence(seed, spawn_key=(rank, step)).generate_state(1, np.uint64)[0])
+    entropy = seed & 0xFFFF_FFFF_FFFF_FFFF  # SeedSequence takes no negative seed
+    stream = np.random.SeedSequence(entropy, spawn_key=(rank, step))
+    return int(stream.generate_state(1, np.uint64)[0])

@@ -149,6 +149,7 @@ def test_rank_seeds_keep_rank_0_and_differ_elsewhere():
     seeds = {rank_seed(7, r, s) for r in range(4) for s in (0, 100)}
     assert len(seeds) == 8 and rank_seed(7, 1) == rank_seed(7, 1)
     assert rank_seed(7, 1) != rank_seed(8, 1)
+    assert rank_seed(-3, 1) != rank_seed(-3, 2)  # a negative run seed works on every rank
 
 
 def test_device_names_resolve_or_fail_in_one_line():
