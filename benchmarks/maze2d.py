@@ -99,7 +99,7 @@ def prepared_data(config: TrainConfig) -> Path | None:
     """Job: generate the run's dataset if it is not on disk (one job per task, so that
     trainings of several seeds never generate the same file at once)."""
     data = config.data
-    if data.source != "generated" or data.path is not None:
+    if data.source != "generated" or data.path is not None or data.minari_id is not None:
         return None
     task = get_task(config.task)
     return generate_if_missing(task, data.num_transitions, data.seed, data.data_dir, False)
