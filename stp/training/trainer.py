@@ -251,15 +251,13 @@ def restore(paths: RunPaths, config: TrainConfig, world_size: int = 1) -> dict[s
         )
     trained_by = payload["meta"]["world_size"]
     if trained_by != world_size:
-        how = (
-            "without torchrun"
-            if trained_by == 1
-            else f"with torchrun --nproc-per-node {trained_by}"
-        )
+        how = "without torchrun" if trained_by == 1 else (
+            f"with {trained_by} processes in all (torchrun --nproc-per-node {trained_by})"
+        )  # fmt: skip
         raise CheckpointError(
             f"{paths.last}: this run was trained by {trained_by} process(es) (global batch "
-            f"{trained_by} x {config.batch_size}), not {world_size}; resume it {how} (in "
-            "total), or start a new --run-dir"
+            f"{trained_by} x {config.batch_size}), not {world_size}; resume it {how}, or "
+            "start a new --run-dir"
         )
     return payload
 
