@@ -287,11 +287,7 @@ def build(
     if payload is not None:
         load_weights(networks, payload["networks"], RunPaths(Path(config.run_dir)))  # type: ignore[arg-type]
     networks.to(ranks.device)
-    optimizer = torch.optim.AdamW(
-        [{"params": p, "name": n} for n, p in networks.trainable_groups().items()],
-        lr=config.lr,
-        weight_decay=config.weight_decay,
-    )
+    optimizer = make_optimizer(networks, config)
     step = payload["meta"]["step"] if payload is not None else 0
     generator = torch.Generator(device=ranks.device)
     if payload is None:
@@ -327,6 +323,23 @@ def restore_generator(
         )
 
 
+def make_optimizer(
+    networks: STPNetworks, config: TrainConfig, fused: bool = True
+) -> torch.optim.AdamW:
+    """AdamW with one parameter group per network.
+
+    `fused` takes torch's single-kernel AdamW (CPU and CUDA), the same update as the
+    per-parameter loop within float rounding (tests/training/test_trainer.py).
+    """
+    device = next(networks.parameters()).device
+    return torch.optim.AdamW(
+        [{"params": p, "name": n} for n, p in networks.trainable_groups().items()],
+        lr=config.lr,
+        weight_decay=config.weight_decay,
+        fused=(fused and device.type in ("cpu", "cuda")) or None,  # others: the loop
+    )
+
+
 def train_step(state: TrainingState, batch: WindowBatch, config: TrainConfig) -> dict[str, float]:
     """One AdamW step on L_STP + L_critic + L_ID; returns the total and its four terms.
 
@@ -355,7 +368,7 @@ def train_step(state: TrainingState, batch: WindowBatch, config: TrainConfig) ->
     state.optimizer.zero_grad(set_to_none=True)
     loss.backward()
     for group in state.optimizer.param_groups:
-        torch.nn.utils.clip_grad_norm_(group["params"], config.grad_clip)
+        torch.nn.utils.clip_grad_norm_(group["params"], config.grad_clip, foreach=True)
     state.optimizer.step()
     networks.update_ema()
     state.step += 1

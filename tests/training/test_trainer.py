@@ -196,3 +196,43 @@ def test_a_checkpoint_from_before_the_rename_still_loads(tiny_config: TrainConfi
     assert run.step_conditioned is True and run.min_trained_step == 2 / 128
     reference = payload["networks"]["shortcut_model.final.linear.weight"]
     torch.testing.assert_close(run.networks.shortcut_model.final.linear.weight, reference)
+
+
+def test_fused_adamw_step_matches_the_plain_one(tiny_config: TrainConfig):
+    """The fast path (fused AdamW, foreach clipping) takes the plain loop's steps."""
+    import copy
+
+    from stp.data.sources import load_task_episodes
+    from stp.data.windows import WindowDataset
+    from stp.tasks import get_task
+    from stp.training.config import resolve_config
+    from stp.training.distributed import Ranks
+    from stp.training.trainer import build, make_optimizer, train_step
+
+    config = resolve_config(tiny_config)
+    task = get_task(config.task)
+    episodes = load_task_episodes(
+        task, data_dir=config.data.data_dir, num_transitions=config.data.num_transitions
+    )
+    dataset = WindowDataset(episodes, config.horizon, config.stride, config.discount)
+    ranks = Ranks(0, 1, torch.device("cpu"))
+    fast = build(config, task, dataset, None, ranks)
+    plain = copy.deepcopy(fast)
+    plain.optimizer = make_optimizer(plain.networks, config, fused=False)
+    assert fast.optimizer.param_groups[0]["fused"] and not plain.optimizer.param_groups[0]["fused"]
+    batches = [
+        dataset.sample(config.batch_size, torch.Generator().manual_seed(i)) for i in range(5)
+    ]
+    for batch in batches:
+        generator_state = fast.generator.get_state()
+        train_step(fast, batch, config)
+        plain.generator.set_state(generator_state)
+        train_step(plain, batch, config)
+    for (name, a), b in zip(
+        fast.networks.state_dict().items(), plain.networks.state_dict().values(), strict=True
+    ):
+        torch.testing.assert_close(a, b, atol=1e-5, rtol=1e-4, msg=name)
+    assert not torch.equal(
+        fast.networks.state_dict()["critic.net.0.weight"],
+        build(config, task, dataset, None, ranks).networks.state_dict()["critic.net.0.weight"],
+    )  # the steps moved the weights
