@@ -23,6 +23,7 @@ import torch
 
 from stp.envs.layouts import task_layout
 from stp.envs.maze import feasibility_penalty
+from stp.planning.compiled import CompiledShortcut
 from stp.planning.sampler import sample_plans, warm_start
 from stp.tasks import TaskSpec
 from stp.training.run_dir import TrainedRun
@@ -47,6 +48,9 @@ class PlannerConfig:
     # one that stays clear longest wins; "count" = plan tokens inside walls (earlier rule).
     feasibility_mode: Literal["any", "prefix", "count"] = "any"
     noise_seed: int = 0  # sampling-noise seed of environment 0 (environment j: noise_seed + j)
+    # torch.compile the shortcut model (same plans within float rounding): faster per
+    # call after a one-time compile of seconds to a minute; eager where compiling fails.
+    compile: bool = False
 
     def __post_init__(self) -> None:
         _require(
@@ -139,6 +143,8 @@ class STPPlanner:
         self.steps: int = config.sampling_steps  # type: ignore[assignment]
         self.candidates: int = config.candidates  # type: ignore[assignment]
         self.model = run.networks.sampling_model
+        if config.compile:
+            self.model = CompiledShortcut(self.model)
         # Where the run's networks are (load_run's device): noise and plans are made there.
         self.device = next(run.networks.parameters()).device
         smallest = (1.0 - config.warm_start_t if config.warm_start else 1.0) / self.steps

@@ -328,3 +328,43 @@ def test_grouped_sampling_matches_sampling_every_plan_on_its_own():
         torch.testing.assert_close(grouped, plain, atol=1e-5, rtol=1e-5)
         torch.testing.assert_close(grouped[:, 0], state.repeat_interleave(5, dim=0))
     assert not torch.allclose(grouped, x_start)
+
+
+def test_compiled_planner_matches_the_eager_one(capsys):
+    """--compile is a speed option only: the same actions and plans within rounding."""
+    pytest.importorskip("torch._inductor")
+    run = make_run()
+    for parameter in run.networks.sampling_model.parameters():
+        torch.nn.init.normal_(parameter, std=0.3)
+    obs = np.array([[0.1, 0.2, 0.0, 0.0], [0.3, -0.1, 0.1, 0.0]], dtype=np.float32)
+    steps = {}
+    for compiled in (False, True):
+        planner = STPPlanner(
+            run, PlannerConfig(candidates=3, compile=compiled), -np.ones(ACT), np.ones(ACT)
+        )
+        steps[compiled] = [planner.act(obs), planner.act(obs)]  # from noise, then warm
+    for eager, fast in zip(steps[False], steps[True], strict=True):
+        np.testing.assert_allclose(fast.candidates, eager.candidates, atol=1e-4, rtol=1e-4)
+        np.testing.assert_allclose(fast.actions, eager.actions, atol=1e-4, rtol=1e-4)
+    assert "--compile failed" not in capsys.readouterr().err  # it did compile
+
+
+def test_compile_failure_falls_back_to_eager(monkeypatch, capsys):
+    import stp.planning.compiled as compiled_module
+
+    def broken_compile(function, **_):
+        def fails(*args):
+            raise RuntimeError("no C++ compiler found\nmore detail")
+
+        return fails
+
+    monkeypatch.setattr(compiled_module.torch, "compile", broken_compile)
+    run = make_run()
+    obs = np.zeros((1, OBS), dtype=np.float32)
+    eager = STPPlanner(run, PlannerConfig(candidates=2), -np.ones(ACT), np.ones(ACT))
+    fallback = STPPlanner(
+        run, PlannerConfig(candidates=2, compile=True), -np.ones(ACT), np.ones(ACT)
+    )
+    np.testing.assert_allclose(fallback.act(obs).actions, eager.act(obs).actions, atol=1e-6)
+    err = capsys.readouterr().err
+    assert "--compile failed (RuntimeError: no C++ compiler found)" in err and "eagerly" in err
