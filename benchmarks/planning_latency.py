@@ -28,6 +28,8 @@ from stp.tasks import get_task
 from stp.training.config import model_preset
 from stp.training.run_dir import TrainedRun
 
+BOUNDS = (-np.ones(2), np.ones(2))  # maze2d's action box
+
 
 def make_run(preset: str) -> TrainedRun:
     task = get_task("maze2d-large")
@@ -46,14 +48,17 @@ def make_run(preset: str) -> TrainedRun:
     )
 
 
-def time_planner(run: TrainedRun, n_env: int, k: int, rounds: int, warm: bool) -> dict:
+def time_planner(
+    run: TrainedRun, n_env: int, k: int, rounds: int, warm: bool, compile: bool = False
+) -> dict:
     """Best-of-`rounds` seconds per `act` call, and the call's matmul FLOPs."""
-    config = PlannerConfig(sampling_steps=k, warm_start=warm)
-    planner = STPPlanner(run, config, -np.ones(2), np.ones(2))
+    config = PlannerConfig(sampling_steps=k, warm_start=warm, compile=compile)
+    planner = STPPlanner(run, config, *BOUNDS)
     obs = np.random.default_rng(0).normal(size=(n_env, 4))
     planner.act(obs)  # warm-up (and the previous plan a warm start needs)
+    planner.act(obs)  # a warm-started call's shapes compile here under --compile
     with FlopCounterMode(display=False) as counter:
-        planner.act(obs)
+        STPPlanner(run, PlannerConfig(sampling_steps=k, warm_start=warm), *BOUNDS).act(obs)
     calls = max(1, 20 // n_env)
     best = float("inf")
     for _ in range(rounds):
@@ -71,6 +76,7 @@ def main() -> None:
     parser.add_argument("--threads", type=int, default=None, help="torch threads (default: all)")
     parser.add_argument("--quick", action="store_true", help="N = 1 and 50 at K = 3 only")
     parser.add_argument("--json", action="store_true", help="print one JSON object")
+    parser.add_argument("--compile", action="store_true", help="torch.compile the DiT")
     args = parser.parse_args()
     if args.threads:
         torch.set_num_threads(args.threads)
@@ -80,7 +86,7 @@ def main() -> None:
     rows = []
     for n_env, k in grid:
         # Warm-started calls: what every decision after an episode's first one costs.
-        timing = time_planner(run, n_env, k, args.rounds, warm=True)
+        timing = time_planner(run, n_env, k, args.rounds, warm=True, compile=args.compile)
         seconds = timing["seconds"]
         rows.append(
             {
@@ -102,6 +108,7 @@ def main() -> None:
         "matmul_floor_ms_n1": by_shape[1, 3]["matmul_floor_ms"],
         "matmul_gflops": peak / 1e9,
         "threads": torch.get_num_threads(),
+        "compile": args.compile,
         "preset": args.preset,
         "torch": torch.__version__,
     }
