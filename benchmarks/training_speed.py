@@ -6,6 +6,11 @@ bf16-autocast row beside each float32 one, with both rows' last losses, which is
 effect of bf16 on speed and loss is measured:
 
     python benchmarks/training_speed.py --device cuda --bf16 --steps 2000
+
+`--quick --json` times `train_step` alone (cpu preset, batch 64, maze2d-large-shaped
+windows of made-up data: the cost does not depend on the values) as the best of several
+rounds, beside this machine's matmul rate measured in the same run, and prints one
+JSON object in well under a minute.
 """
 
 from __future__ import annotations
@@ -15,9 +20,12 @@ import json
 import subprocess
 import sys
 import tempfile
+import time
 from pathlib import Path
 
-from _common import save, table
+import numpy as np
+import torch
+from _common import matmul_flops, save, table
 
 CHILD = """
 import json, resource, sys, time
@@ -45,13 +53,68 @@ print(json.dumps(result))
 """
 
 
+def quick_steps_per_s(batch: int = 64, rounds: int = 8, steps: int = 10) -> float:
+    """Best-of-`rounds` train_step rate of the cpu preset on made-up maze2d-large windows."""
+    from stp.data.episodes import Episodes
+    from stp.data.windows import WindowDataset
+    from stp.tasks import get_task
+    from stp.training.config import DataConfig, TrainConfig, resolve_config
+    from stp.training.distributed import Ranks
+    from stp.training.trainer import build, train_step
+
+    task = get_task("maze2d-large")
+    rng = np.random.default_rng(0)
+    n = 20_000
+    episodes = Episodes.from_flat(
+        rng.normal(size=(n, 4)).astype(np.float32),
+        rng.normal(size=(n, 2)).astype(np.float32),
+        rng.random(n).astype(np.float32),
+        np.zeros(n, dtype=bool),
+        np.arange(n) % task.episode_length == task.episode_length - 1,
+    )
+    config = resolve_config(
+        TrainConfig(task=task.name, batch_size=batch, run_dir=Path("unused"), data=DataConfig())
+    )
+    dataset = WindowDataset(
+        episodes, config.horizon, config.stride, config.discount, task.absorbing_end
+    )
+    state = build(config, task, dataset, None, Ranks(0, 1, torch.device("cpu")))
+    batches = [dataset.sample(batch, state.generator) for _ in range(steps)]
+    for b in batches:  # warm-up
+        train_step(state, b, config)
+    best = float("inf")
+    for _ in range(rounds):
+        tick = time.perf_counter()
+        for b in batches:
+            train_step(state, b, config)
+        best = min(best, (time.perf_counter() - tick) / steps)
+    return 1.0 / best
+
+
 def main() -> None:
     parser = argparse.ArgumentParser(description=__doc__)
     parser.add_argument("--steps", type=int, default=60)
     parser.add_argument("--num-transitions", type=int, default=100_000, help="dataset transitions")
     parser.add_argument("--device", default="cpu", help="auto, cpu, cuda, cuda:N or mps")
     parser.add_argument("--bf16", action="store_true", help="add a bf16-autocast row (CUDA)")
+    parser.add_argument("--quick", action="store_true", help="train_step of the cpu preset only")
+    parser.add_argument("--json", action="store_true", help="print one JSON object (--quick)")
+    parser.add_argument("--threads", type=int, default=None, help="torch threads (default: all)")
     args = parser.parse_args()
+    if args.threads:
+        torch.set_num_threads(args.threads)
+    if args.quick:
+        peak = matmul_flops()
+        summary = {
+            "steps_per_s": quick_steps_per_s(),
+            "matmul_gflops": peak / 1e9,
+            "preset": "cpu",
+            "batch": 64,
+            "threads": torch.get_num_threads(),
+            "torch": torch.__version__,
+        }
+        print(json.dumps(summary) if args.json else summary)
+        return
     if args.bf16 and not args.device.startswith("cuda"):
         parser.error("--bf16 is offered on CUDA only: pass --device cuda with it")
     rows = []
