@@ -232,7 +232,7 @@ def records(task: str, variant: str, results: list[dict], sweep: Sweep) -> list[
 def merge(new: list[dict], path: Path) -> None:
     """Replace the records of the same (task, variant, protocol, episode seeds) in `path`."""
     old = json.loads(path.read_text()) if path.exists() else []
-    key = ("task", "variant", "protocol", "episode_seeds")
+    key = ("task", "variant", "protocol", "episode_seeds", "train_steps")
     fresh = {tuple(r[k] for k in key) for r in new}
     kept = [r for r in old if tuple(r.get(k) for k in key) not in fresh]
     path.parent.mkdir(parents=True, exist_ok=True)
