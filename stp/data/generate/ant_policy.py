@@ -20,6 +20,13 @@ import numpy as np
 from tqdm import tqdm
 
 from stp.atomic import atomic_write
+from stp.data.generate.sac_runs import (
+    has_partial,
+    load_partial,
+    partial_paths,
+    remove_partial,
+    save_partial,
+)
 from stp.envs.ant_direction import DirectionFollowingAnt
 
 if TYPE_CHECKING:
@@ -50,15 +57,6 @@ class AntPolicyRecord:
 
 def ant_policy_path(seed: int, data_dir: Path) -> Path:
     return data_dir / "behaviour" / f"ant-direction-sac-seed{seed}.zip"
-
-
-def _partial_paths(policy_path: Path) -> tuple[Path, Path, Path]:
-    stem = policy_path.stem
-    return (
-        policy_path.with_name(f"{stem}.partial.zip"),
-        policy_path.with_name(f"{stem}.partial-buffer.pkl"),
-        policy_path.with_name(f"{stem}.partial.json"),
-    )
 
 
 def _write_record(path: Path, record: AntPolicyRecord) -> None:
@@ -92,14 +90,9 @@ def train_ant_policy(
     config = config or AntPolicyConfig()
     policy_path.parent.mkdir(parents=True, exist_ok=True)
     env = DirectionFollowingAnt()
-    partial_model, partial_buffer, partial_record = _partial_paths(policy_path)
-    if partial_model.is_file() and partial_buffer.is_file() and partial_record.is_file():
-        model = SAC.load(partial_model, env=env, device="cpu")
-        model.load_replay_buffer(partial_buffer)
-        buffer = model.replay_buffer
-        assert buffer is not None
-        last = (buffer.pos - 1) % buffer.buffer_size
-        buffer.dones[last], buffer.timeouts[last] = 1.0, 1.0  # learn() starts a new episode
+    partial_record = partial_paths(policy_path)[2]
+    if has_partial(policy_path):
+        model = load_partial(policy_path, env)
         saved = json.loads(partial_record.read_text())
         record = AntPolicyRecord(
             **{**saved, "evaluations": [tuple(e) for e in saved["evaluations"]]}
@@ -126,8 +119,7 @@ def train_ant_policy(
         record.evaluations.append((step, speed))
         record.sac_steps = step
         bar.set_postfix(speed=f"{speed:.2f}")
-        atomic_write(partial_model, model.save, ".zip")  # SB3 appends a missing suffix
-        atomic_write(partial_buffer, model.save_replay_buffer, ".pkl")
+        save_partial(model, policy_path)
         _write_record(partial_record, record)
 
     class Checkpoints(BaseCallback):
@@ -154,8 +146,7 @@ def train_ant_policy(
     record.sac_steps = model.num_timesteps
     atomic_write(policy_path, model.save, ".zip")
     _write_record(policy_path.with_suffix(".json"), record)
-    for path in (partial_model, partial_buffer, partial_record):
-        path.unlink(missing_ok=True)
+    remove_partial(policy_path)
     return record
 
 

@@ -69,6 +69,25 @@ class BFSWaypoints:
         return inside and not self.layout.walls[row, col]
 
 
+def noisy_actions(
+    policy: SAC,
+    navigators: list[BFSWaypoints],
+    obs: np.ndarray,
+    goal_cells: list[tuple[int, int]],
+    envs: list[AntMazeEnv],
+    noise: float,
+    rng: np.random.Generator,
+) -> np.ndarray:
+    """The ant's mean action towards each environment's next waypoint, plus N(0, noise^2)
+    noise, clipped to the action box."""
+    directions = np.empty((len(obs), 2))
+    for i, navigator in enumerate(navigators):
+        offset = navigator.waypoint(obs[i, :2], goal_cells[i], envs[i].goal) - obs[i, :2]
+        directions[i] = offset / max(float(np.linalg.norm(offset)), 1e-6)
+    mean, _ = policy.predict(direction_frame(obs[:, 2:], directions), deterministic=True)
+    return np.clip(mean + rng.normal(0.0, noise, mean.shape), -1.0, 1.0)
+
+
 def goal_cells(maze: str, kind: str) -> list[tuple[int, int]]:
     """The cells a collection episode may command: D4RL's "play" goals or any free cell."""
     if kind == "play":
@@ -129,13 +148,7 @@ def collect_antmaze(
     desc = f"collect antmaze-{maze}-{kind}"
     bar = tqdm(total=per_env * num_envs, desc=desc, disable=not progress)
     for _ in range(per_env):
-        directions = np.empty((num_envs, 2))
-        for i in range(num_envs):
-            offset = navigators[i].waypoint(obs[i, :2], goals[i], envs[i].goal) - obs[i, :2]
-            directions[i] = offset / max(float(np.linalg.norm(offset)), 1e-6)
-        mean_actions, _ = policy.predict(direction_frame(obs[:, 2:], directions), True)
-        noise = rng.normal(0.0, ACTION_NOISE, mean_actions.shape)
-        actions = np.clip(mean_actions + noise, -1.0, 1.0)
+        actions = noisy_actions(policy, navigators, obs, goals, envs, ACTION_NOISE, rng)
         for i, env in enumerate(envs):
             data = env.unwrapped.data
             qpos, qvel = data.qpos.copy(), data.qvel.copy()
@@ -199,13 +212,8 @@ def waypoint_following_success(
     done = np.zeros(episodes, dtype=bool)
     arrival = np.full(episodes, np.nan)
     for step in range(episode_length):
-        directions = np.empty((episodes, 2))
-        for i in range(episodes):
-            offset = navigators[i].waypoint(obs[i, :2], layout.goal_cell, envs[i].goal)
-            offset = offset - obs[i, :2]
-            directions[i] = offset / max(float(np.linalg.norm(offset)), 1e-6)
-        actions, _ = policy.predict(direction_frame(obs[:, 2:], directions), True)
-        actions = np.clip(actions + rng.normal(0.0, action_noise, actions.shape), -1.0, 1.0)
+        goals = [layout.goal_cell] * episodes
+        actions = noisy_actions(policy, navigators, obs, goals, envs, action_noise, rng)
         for i in np.flatnonzero(~done):
             obs[i], _, terminated, _, _ = envs[i].step(actions[i])
             if terminated:

@@ -27,6 +27,13 @@ from tqdm import tqdm
 
 from stp.atomic import atomic_write
 from stp.data.d4rl import write_d4rl
+from stp.data.generate.sac_runs import (
+    has_partial,
+    load_partial,
+    partial_paths,
+    remove_partial,
+    save_partial,
+)
 from stp.envs.rollout import rollout
 from stp.tasks import TaskSpec
 
@@ -128,16 +135,6 @@ def replay_buffer_arrays(model: SAC) -> dict[str, np.ndarray]:
     }
 
 
-def _partial_paths(policy_path: Path) -> tuple[Path, Path, Path]:
-    """Where an unfinished training run keeps its model, replay buffer and record."""
-    stem = policy_path.stem
-    return (
-        policy_path.with_name(f"{stem}.partial.zip"),
-        policy_path.with_name(f"{stem}.partial-buffer.pkl"),
-        policy_path.with_name(f"{stem}.partial.json"),
-    )
-
-
 def train_behaviour_policy(
     task: TaskSpec,
     seed: int,
@@ -156,15 +153,9 @@ def train_behaviour_policy(
 
     config = config or BehaviourConfig()
     env = task.make_env()
-    partial_model, partial_buffer, partial_record = _partial_paths(policy_path)
-    if partial_model.is_file() and partial_buffer.is_file() and partial_record.is_file():
-        model = SAC.load(partial_model, env=env, device="cpu")
-        model.load_replay_buffer(partial_buffer)
-        # learn() starts a fresh episode on resume: the stored one is cut there.
-        buffer = model.replay_buffer
-        assert buffer is not None
-        last = (buffer.pos - 1) % buffer.buffer_size
-        buffer.dones[last], buffer.timeouts[last] = 1.0, 1.0
+    partial_record = partial_paths(policy_path)[2]
+    if has_partial(policy_path):
+        model = load_partial(policy_path, env)
         saved = json.loads(partial_record.read_text())
         record = BehaviourRecord(
             **{**saved, "evaluations": [tuple(e) for e in saved["evaluations"]]}
@@ -187,8 +178,7 @@ def train_behaviour_policy(
     )
 
     def checkpoint() -> None:
-        atomic_write(partial_model, model.save, ".zip")  # SB3 appends a missing suffix
-        atomic_write(partial_buffer, model.save_replay_buffer, ".pkl")
+        save_partial(model, policy_path)
         _write_json(partial_record, record)
 
     class StopAtTarget(BaseCallback):
@@ -242,8 +232,7 @@ def train_behaviour_policy(
     )
     atomic_write(policy_path, model.save, ".zip")
     _write_json(policy_path.with_suffix(".json"), record, indent=2)
-    for path in (partial_model, partial_buffer, partial_record):
-        path.unlink(missing_ok=True)
+    remove_partial(policy_path)
     return record
 
 

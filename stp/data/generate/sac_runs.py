@@ -1,0 +1,60 @@
+"""Resumable Stable-Baselines3 SAC runs: where an unfinished run keeps itself, and how it
+continues.
+
+Both SAC-trained policies (locomotion's behaviour policies, AntMaze's ant) save their
+model, replay buffer and record beside the final policy every few thousand steps
+(`*.partial.*`), atomically; a run that was killed continues from there.
+"""
+
+from __future__ import annotations
+
+from pathlib import Path
+from typing import TYPE_CHECKING
+
+import gymnasium as gym
+
+from stp.atomic import atomic_write
+
+if TYPE_CHECKING:
+    from stable_baselines3 import SAC
+
+
+def partial_paths(policy_path: Path) -> tuple[Path, Path, Path]:
+    """Where an unfinished training run keeps its model, replay buffer and record."""
+    stem = policy_path.stem
+    return (
+        policy_path.with_name(f"{stem}.partial.zip"),
+        policy_path.with_name(f"{stem}.partial-buffer.pkl"),
+        policy_path.with_name(f"{stem}.partial.json"),
+    )
+
+
+def has_partial(policy_path: Path) -> bool:
+    return all(path.is_file() for path in partial_paths(policy_path))
+
+
+def load_partial(policy_path: Path, env: gym.Env) -> SAC:
+    """The unfinished run's model with its replay buffer; the stored episode is cut
+    there, since `learn()` starts a fresh one on resume."""
+    from stable_baselines3 import SAC
+
+    partial_model, partial_buffer, _ = partial_paths(policy_path)
+    model = SAC.load(partial_model, env=env, device="cpu")
+    model.load_replay_buffer(partial_buffer)
+    buffer = model.replay_buffer
+    assert buffer is not None
+    last = (buffer.pos - 1) % buffer.buffer_size
+    buffer.dones[last], buffer.timeouts[last] = 1.0, 1.0
+    return model
+
+
+def save_partial(model: SAC, policy_path: Path) -> None:
+    """The model and its replay buffer (the record is the caller's to write)."""
+    partial_model, partial_buffer, _ = partial_paths(policy_path)
+    atomic_write(partial_model, model.save, ".zip")  # SB3 appends a missing suffix
+    atomic_write(partial_buffer, model.save_replay_buffer, ".pkl")
+
+
+def remove_partial(policy_path: Path) -> None:
+    for path in partial_paths(policy_path):
+        path.unlink(missing_ok=True)
