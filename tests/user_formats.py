@@ -1,12 +1,14 @@
 """Tiny Kitchen and Adroit datasets in exactly the layouts users have, made by code.
 
 D4RL files carry the keys, dtypes, dimensions and attributes D4RL ships (its kitchen
-and hand_dapg generation scripts); Minari datasets are written by Minari's own storage
-code (`create_dataset_from_buffers`, which `DataCollector.create_dataset` also ends in;
-the collector itself needs jax, not installed here) from episodes of the real
-environments, made as Minari made `D4RL/kitchen/*-v2` and `D4RL/<tool>/expert-v2`.
-Actions are random; kitchen episodes move some target objects onto their goals midway
-(`place_on_goal`), so rewards are not all zero.
+and hand_dapg generation scripts). Minari datasets are recorded by Minari's own
+`DataCollector` (which needs jax: `pip install "minari[create]"`, in the dev extra)
+wrapped around the real environments, replaying the D4RL episodes' actions as Minari
+made `D4RL/kitchen/*-v2` and `D4RL/<tool>/expert-v2`: kitchen from the same reset seed
+(with the same mid-episode edits), Adroit from each episode's first env state (the
+`initial_state_dict` reset option), recording `infos` with `success` and the env
+`state` as Minari's Adroit script did. Actions are random; kitchen episodes move some target
+objects onto their goals midway (`place_on_goal`), so rewards are not all zero.
 """
 
 from __future__ import annotations
@@ -32,10 +34,10 @@ MINARI_KITCHEN_KWARGS = {"remove_task_when_completed": False, "max_episode_steps
 
 @dataclass(frozen=True)
 class KitchenEpisode:
+    seed: int  # the reset seed (replayed for Minari)
     observations: np.ndarray  # (T + 1, 59) FrankaKitchen-v1 observations
     actions: np.ndarray  # (T, 9)
     rewards: np.ndarray  # (T,) as the environment returned them
-    dicts: list[dict]  # the T + 1 raw dict observations (for Minari)
 
 
 def place_on_goal(env: gym.Env, target: str) -> None:
@@ -46,37 +48,42 @@ def place_on_goal(env: gym.Env, target: str) -> None:
     kitchen.robot_env.set_state(qpos, np.zeros_like(qvel))
 
 
-def kitchen_rollouts(targets: list[str], seed: int = 0) -> list[KitchenEpisode]:
-    """Random-action FrankaKitchen-v1 episodes as Minari recorded them (no task removal)."""
+def make_kitchen(targets: list[str]) -> gym.Env:
+    """FrankaKitchen-v1 with the targets and the settings Minari recorded it with."""
     import stp.envs.kitchen  # noqa: F401  (the mujoco patch FrankaKitchen needs)
 
-    env = gym.make(
+    return gym.make(
         "FrankaKitchen-v1",
         tasks_to_complete=targets,
         disable_env_checker=True,
         **MINARI_KITCHEN_KWARGS,
     )
-    episodes = []
-    for i, length in enumerate(KITCHEN_LENGTHS):
-        obs, _ = env.reset(seed=seed + i)
-        env.action_space.seed(seed + i)
-        dicts, actions, rewards = [obs], [], []
-        for t in range(length):
-            if KITCHEN_PLACED.get(t) in targets:
-                place_on_goal(env, KITCHEN_PLACED[t])
-            action = env.action_space.sample()
-            obs, reward, _, _, _ = env.step(action)
-            dicts.append(obs)
-            actions.append(action)
-            rewards.append(reward)
-        episodes.append(
-            KitchenEpisode(
-                observations=np.stack([np.array(d["observation"]) for d in dicts]),
-                actions=np.array(actions),
-                rewards=np.array(rewards),
-                dicts=[_copy_nested(d) for d in dicts],
-            )
-        )
+
+
+def play_kitchen(
+    env: gym.Env, targets: list[str], seed: int, actions: np.ndarray | int
+) -> KitchenEpisode:
+    """One episode from `reset(seed)`: `actions` replayed, or that many random ones;
+    the targets in KITCHEN_PLACED are put on their goals before their step."""
+    obs, _ = env.reset(seed=seed)
+    env.action_space.seed(seed)
+    length = actions if isinstance(actions, int) else len(actions)
+    observations, taken, rewards = [np.array(obs["observation"])], [], []
+    for t in range(length):
+        if KITCHEN_PLACED.get(t) in targets:
+            place_on_goal(env, KITCHEN_PLACED[t])
+        action = env.action_space.sample() if isinstance(actions, int) else actions[t]
+        obs, reward, _, _, _ = env.step(action)
+        observations.append(np.array(obs["observation"]))
+        taken.append(action)
+        rewards.append(reward)
+    return KitchenEpisode(seed, np.array(observations), np.array(taken), np.array(rewards))
+
+
+def kitchen_rollouts(targets: list[str], seed: int = 0) -> list[KitchenEpisode]:
+    """Random-action FrankaKitchen-v1 episodes as Minari recorded them (no task removal)."""
+    env = make_kitchen(targets)
+    episodes = [play_kitchen(env, targets, seed + i, n) for i, n in enumerate(KITCHEN_LENGTHS)]
     env.close()
     return episodes
 
@@ -84,10 +91,6 @@ def kitchen_rollouts(targets: list[str], seed: int = 0) -> list[KitchenEpisode]:
 def positions(observations: np.ndarray) -> np.ndarray:
     """FrankaKitchen-v1 rows (..., 59) -> D4RL's qp ++ obj_qp (..., 30): no velocities."""
     return np.concatenate([observations[..., :9], observations[..., 18:39]], axis=-1)
-
-
-def _copy_nested(obs: dict) -> dict:
-    return {k: _copy_nested(v) if isinstance(v, dict) else np.array(v) for k, v in obs.items()}
 
 
 def write_hdf5(path: Path, arrays: dict[str, np.ndarray]) -> Path:
@@ -147,37 +150,14 @@ def write_d4rl_kitchen(path: Path, task_name: str, episodes: list[KitchenEpisode
 
 
 def write_minari_kitchen(dataset_id: str, task_name: str, episodes: list[KitchenEpisode]) -> None:
-    """A Minari kitchen dataset (dict observations) into $MINARI_DATASETS_PATH."""
-    import minari
-    from minari.data_collector import EpisodeBuffer
-
+    """A Minari kitchen dataset (dict observations) into $MINARI_DATASETS_PATH: the
+    episodes replayed in FrankaKitchen-v1 under Minari's DataCollector."""
     targets = list(get_task(task_name).env_kwargs["tasks_to_complete"])
-    env = gym.make(
-        "FrankaKitchen-v1", tasks_to_complete=targets, disable_env_checker=True,
-        **MINARI_KITCHEN_KWARGS,
-    )  # fmt: skip
-    buffers = [
-        EpisodeBuffer(
-            id=i,
-            observations=_stack_dicts(episode.dicts),
-            actions=list(episode.actions),
-            rewards=list(episode.rewards),
-            terminations=[False] * len(episode.actions),
-            truncations=[False] * (len(episode.actions) - 1) + [True],
-        )
-        for i, episode in enumerate(episodes)
-    ]
-    _create(minari, dataset_id, buffers, env)
-
-
-def _stack_dicts(dicts: list[dict]) -> dict:
-    """Per-step dict observations -> a dict of per-step lists (Minari's buffer layout)."""
-    return {
-        key: _stack_dicts([d[key] for d in dicts])
-        if isinstance(dicts[0][key], dict)
-        else [d[key] for d in dicts]
-        for key in dicts[0]
-    }
+    collector = _collector(make_kitchen(targets))
+    for episode in episodes:
+        replayed = play_kitchen(collector, targets, episode.seed, episode.actions)
+        np.testing.assert_array_equal(replayed.observations, episode.observations)
+    _create(collector, dataset_id)
 
 
 @dataclass(frozen=True)
@@ -185,32 +165,29 @@ class AdroitEpisodes:
     observations: list[np.ndarray]  # per episode (T + 1, obs_dim)
     actions: list[np.ndarray]  # per episode (T, act_dim)
     rewards: list[np.ndarray]
-    successes: list[list[bool]]
     states: list[dict[str, np.ndarray]]  # per episode: env-state key -> (T + 1, ...)
 
 
 def adroit_rollouts(task_name: str, seed: int = 0) -> AdroitEpisodes:
     """Random-action episodes of the task's AdroitHand*-v1 environment."""
     env = get_task(task_name).make_env()
-    result = AdroitEpisodes([], [], [], [], [])
+    result = AdroitEpisodes([], [], [], [])
     for i, length in enumerate(ADROIT_LENGTHS):
         obs, _ = env.reset(seed=seed + i)
         env.action_space.seed(seed + i)
-        observations, actions, rewards, successes = [obs], [], [], []
+        observations, actions, rewards = [obs], [], []
         states = {k: [np.array(v)] for k, v in env.unwrapped.get_env_state().items()}
         for _ in range(length):
             action = env.action_space.sample()
-            obs, reward, _, _, info = env.step(action)
+            obs, reward, _, _, _ = env.step(action)
             observations.append(obs)
             actions.append(action)
             rewards.append(reward)
-            successes.append(bool(info["success"]))
             for key, value in env.unwrapped.get_env_state().items():
                 states[key].append(np.array(value))
         result.observations.append(np.array(observations))
         result.actions.append(np.array(actions))
         result.rewards.append(np.array(rewards))
-        result.successes.append(successes)
         result.states.append({k: np.array(v) for k, v in states.items()})
     env.close()
     return result
@@ -241,40 +218,48 @@ def write_d4rl_adroit(path: Path, episodes: AdroitEpisodes) -> Path:
 
 
 def write_minari_adroit(dataset_id: str, task_name: str, episodes: AdroitEpisodes) -> None:
-    """A Minari expert-v2 style dataset (flat observations, infos with success and state)."""
+    """A Minari expert-v2 style dataset (flat observations, infos with success and state):
+    each episode replayed from its first state under Minari's DataCollector."""
+    collector = _collector(get_task(task_name).make_env(), adroit_step_data())
+    for i, actions in enumerate(episodes.actions):
+        first = {key: states[0] for key, states in episodes.states[i].items()}
+        collector.reset(seed=i, options={"initial_state_dict": first})
+        for action in actions:
+            collector.step(action)
+    _create(collector, dataset_id)
+
+
+def adroit_step_data():
+    """Minari's Adroit step callback: `infos` gain the env state (qpos, qvel, ...), and
+    `success` (absent from reset's info) is False at the first observation."""
+    from minari import StepDataCallback
+
+    class AdroitStepData(StepDataCallback):
+        def __call__(self, env, **kwargs):
+            data = super().__call__(env, **kwargs)
+            data["info"] = {
+                "success": np.bool_(data["info"].get("success", False)),
+                "state": env.unwrapped.get_env_state(),
+            }
+            return data
+
+    return AdroitStepData
+
+
+def _collector(env: gym.Env, step_data=None):
+    """`env` under Minari's DataCollector, writing HDF5 (with `infos` for a callback)."""
     import minari
-    from minari.data_collector import EpisodeBuffer
 
-    buffers = [
-        EpisodeBuffer(
-            id=i,
-            observations=list(episodes.observations[i]),
-            actions=list(episodes.actions[i]),
-            rewards=list(episodes.rewards[i]),
-            terminations=[False] * len(episodes.actions[i]),
-            truncations=[False] * (len(episodes.actions[i]) - 1) + [True],
-            infos={
-                "success": [False, *episodes.successes[i]],
-                "state": {k: list(v) for k, v in episodes.states[i].items()},
-            },
-        )
-        for i in range(len(episodes.actions))
-    ]
-    _create(minari, dataset_id, buffers, get_task(task_name).make_env())
+    kwargs = {"step_data_callback": step_data, "record_infos": True} if step_data else {}
+    return minari.DataCollector(env, data_format="hdf5", **kwargs)
 
 
-def _create(minari, dataset_id: str, buffers: list, env: gym.Env) -> None:
+def _create(collector, dataset_id: str) -> None:
+    """The collected episodes as Minari dataset `dataset_id`; then close the collector."""
     with warnings.catch_warnings():
-        warnings.simplefilter("ignore")
-        minari.create_dataset_from_buffers(
-            dataset_id,
-            buffers,
-            env=env,
-            algorithm_name="random",
-            author="stp tests",
-            data_format="hdf5",
-        )
-    env.close()
+        warnings.simplefilter("ignore")  # no eval_env, no reference scores: tests only
+        collector.create_dataset(dataset_id, algorithm_name="random", author="stp tests")
+    collector.close()
 
 
 @dataclass(frozen=True)
@@ -299,6 +284,9 @@ USER_DATA_TASKS = ("kitchen-mixed", "kitchen-partial", "pen-expert", "door-exper
 def build_user_data(root: Path) -> UserData:
     """D4RL files and Minari datasets for both kitchen tasks, pen and door (a few seconds)."""
     pytest.importorskip("minari")
+    pytest.importorskip(
+        "jax", reason='Minari\'s DataCollector needs jax: pip install "minari[create]"'
+    )
     data = UserData(d4rl_dir=root / "d4rl", minari_root=root / "minari", kitchen={})
     with pytest.MonkeyPatch.context() as mp:
         mp.setenv("MINARI_DATASETS_PATH", str(data.minari_root))

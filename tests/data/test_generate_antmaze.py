@@ -2,6 +2,7 @@
 
 from __future__ import annotations
 
+import warnings
 from pathlib import Path
 
 import numpy as np
@@ -141,50 +142,40 @@ def test_d4rl_antmaze_files_are_refused_in_one_line(tmp_path: Path):
 def test_minari_antmaze_reads_as_d4rl_layout_relabelled_at_the_evaluation_goal(
     tmp_path: Path, monkeypatch: pytest.MonkeyPatch
 ):
-    """A Minari AntMaze dataset in Minari's own layout (dict observations of AntMaze-v4)."""
+    """A Minari AntMaze dataset recorded by Minari's DataCollector on AntMaze-v4."""
     import gymnasium as gym
     import gymnasium_robotics
 
     minari = pytest.importorskip("minari")
-    from minari.data_collector import EpisodeBuffer
+    pytest.importorskip(
+        "jax", reason='Minari\'s DataCollector needs jax: pip install "minari[create]"'
+    )
 
     monkeypatch.setenv("MINARI_DATASETS_PATH", str(tmp_path))
     gym.register_envs(gymnasium_robotics)
     env = gym.make("AntMaze_Medium_Diverse_GR-v4", continuing_task=True, max_episode_steps=40)
+    collector = minari.DataCollector(env, data_format="hdf5")
     layout = ANTMAZE_LAYOUTS["medium"]
-    buffers = []
+    starts = []  # each episode's first observation
     for episode in range(2):
-        obs, _ = env.reset(seed=episode)
-        observations, actions = [obs], []
+        starts.append(collector.reset(seed=episode)[0])
+        collector.action_space.seed(episode)
         for step in range(30):
-            obs, *_ = env.step(env.action_space.sample())
-            if episode == 1 and step == 9:  # carry the ant onto the evaluation goal
-                data = env.unwrapped.data
-                data.qpos[:2] = mean_goal_xy(layout)
-                obs["achieved_goal"] = data.qpos[:2].copy()
-            observations.append(obs)
-            actions.append(env.action_space.sample())
-        stacked = {k: np.stack([o[k] for o in observations]) for k in observations[0]}
-        buffers.append(
-            EpisodeBuffer(
-                id=episode,
-                observations=stacked,
-                actions=actions,
-                rewards=[0.0] * 30,  # Minari's rewards refer to its own commanded goals
-                terminations=[False] * 30,
-                truncations=[False] * 29 + [True],
-            )
+            if episode == 1 and step == 9:  # onto the evaluation goal: step 9 ends there
+                collector.unwrapped.data.qpos[:2] = mean_goal_xy(layout)
+            collector.step(collector.action_space.sample())
+    # Minari's rewards refer to its own commanded goals; the loader relabels them.
+    with warnings.catch_warnings():
+        warnings.simplefilter("ignore")  # no eval_env, no reference scores: tests only
+        collector.create_dataset(
+            "D4RL/antmaze/medium-diverse-v1", algorithm_name="random", author="stp tests"
         )
-    minari.create_dataset_from_buffers(
-        "D4RL/antmaze/medium-diverse-v1", buffers, env=env, algorithm_name="random",
-        author="stp tests", data_format="hdf5",
-    )  # fmt: skip
+    collector.close()
     task = get_task("antmaze-medium-diverse")
     episodes = load_task_episodes(task, source="minari")
     assert episodes.obs_dim == 29 and episodes.action_dim == 8
-    first = buffers[0].observations
-    np.testing.assert_allclose(episodes.observations[0, :2], first["achieved_goal"][0], rtol=1e-6)
-    np.testing.assert_allclose(episodes.observations[0, 2:], first["observation"][0], rtol=1e-6)
+    np.testing.assert_allclose(episodes.observations[0, :2], starts[0]["achieved_goal"], rtol=1e-6)
+    np.testing.assert_allclose(episodes.observations[0, 2:], starts[0]["observation"], rtol=1e-6)
     # Step 9 of episode 1 leads onto the goal: rewarded, terminal, and the episode ends there.
     rewarded = np.flatnonzero(episodes.rewards > 0)
     assert 30 + 9 in rewarded and episodes.terminals[30 + 9]
