@@ -3,15 +3,18 @@
 D4RL's collector fed its ant policy the relative waypoint rescaled to norm 10, so the
 policy only ever saw a direction; OGBench trains that skill directly. Here the ant of
 gymnasium's Ant-v4 (the body gymnasium-robotics' AntMaze-v4 uses, same XML, timestep
-0.01 x frame skip 5) is rewarded for its torso's xy velocity along a commanded unit
-direction, redrawn uniformly every `redraw_every` steps, plus Ant-v4's survive bonus and
-a fifth of its control cost.
+0.01 x frame skip 5) is rewarded, as OGBench's `GymXYWrapper` rewards its ant, for its
+torso's xy velocity along a commanded unit direction and nothing else (no survive bonus,
+no control cost; the episode still ends when the ant is unhealthy), the direction being
+redrawn uniformly every `redraw_every` steps.
 
 The policy sees its body in the commanded direction's frame (`direction_frame`): the
 floor is flat and isotropic, so turning the world until the command points along +x
-changes nothing physical, and every command becomes "run along +x". Fed the direction
-as two extra inputs instead, and under Ant-v4's full control cost, SAC had learned to
-stand still after 150k steps (0.03 m/s along the command).
+changes nothing physical, and every command becomes "run along +x". Measured here (SAC,
+one gradient step per two environment steps): with Ant-v4's survive bonus and full
+control cost, and the direction fed as two extra inputs, the mean action moved 0.03 m/s
+along the command after 150k steps (it learned to stand); with the command frame and a
+fifth of the control cost, 0.12 m/s after 150k steps.
 """
 
 from __future__ import annotations
@@ -19,7 +22,6 @@ from __future__ import annotations
 import gymnasium as gym
 import numpy as np
 
-CONTROL_COST_SHARE = 0.2  # of Ant-v4's 0.5 |a|^2
 DIRECTION_REDRAW_STEPS = 100  # OGBench's period between commanded directions
 BODY_DIMS = 27  # qpos[2:15] + qvel[:14]: the ant without its xy position
 _QUATERNION = slice(1, 5)  # torso orientation (w, x, y, z) within the body vector
@@ -71,7 +73,7 @@ class DirectionFollowingAnt(gym.Wrapper):
         body, _, terminated, truncated, info = self.env.step(action)
         velocity = np.array([info["x_velocity"], info["y_velocity"]])
         along = float(velocity @ self.direction)
-        reward = along + info["reward_survive"] + CONTROL_COST_SHARE * info["reward_ctrl"]
+        reward = along
         info["velocity_along"] = along
         self._steps += 1
         if self._steps % self.redraw_every == 0:

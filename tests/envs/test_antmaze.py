@@ -70,8 +70,7 @@ def test_direction_following_ant_rewards_velocity_along_the_command():
     first = env.direction.copy()
     for step in range(100):
         obs, reward, _, _, info = env.step(env.action_space.sample())
-        expected = info["velocity_along"] + info["reward_survive"] + 0.2 * info["reward_ctrl"]
-        assert reward == pytest.approx(expected)
+        assert reward == pytest.approx(info["velocity_along"])  # OGBench's reward, alone
         if step < 99:
             assert np.array_equal(env.direction, first)
     assert not np.array_equal(env.direction, first)  # redrawn after 100 steps
