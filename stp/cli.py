@@ -25,7 +25,7 @@ class Generate:
     --target-score ("medium", collected by it; "medium-replay", its replay
     buffer); the policy is trained once per robot and seed and saved under behaviour/.
     AntMaze: breadth-first-search waypoints followed by a direction-following SAC ant,
-    trained once per seed (400k steps, over an hour on one core) and saved there too.
+    trained once per seed (1M steps, about 3 hours on one core) and saved there too.
     """
 
     task: tyro.conf.Positional[str]  # task name, e.g. maze2d-umaze or hopper-medium

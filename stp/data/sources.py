@@ -181,8 +181,8 @@ def _generate_antmaze(
     policy_path = ant_policy.ant_policy_path(seed, resolve_data_dir(data_dir))
     if not policy_path.is_file():
         print(
-            f"training the low-level ant policy {policy_path} first (about 400k SAC steps, "
-            "over an hour on one CPU core; interrupt-safe: run the command again to go on)",
+            f"training the low-level ant policy {policy_path} first (1M SAC steps, about "
+            "3 hours on one CPU core; interrupt-safe: run the command again to go on)",
             file=sys.stderr,
         )
         ant_policy.train_ant_policy(seed, policy_path, ant_policy_config, progress=progress)

@@ -37,7 +37,11 @@ if TYPE_CHECKING:
 class AntPolicyConfig:
     """How the direction-following ant is trained."""
 
-    sac_steps: int = 400_000  # environment steps (OGBench trains its ant for about 400k)
+    # Environment steps. OGBench trains its ant 400k steps, but its ant (D4RL's physics)
+    # steps at 10 Hz; here the ant steps at 20 Hz and must cover the 40 m from AntMaze-
+    # Medium's start to its goal within a 1000-step episode: after 225k steps it moved
+    # 0.5 m/s along the command, too slow for that (benchmarks/RESULTS.md, AntMaze).
+    sac_steps: int = 1_000_000
     train_freq: int = 2  # environment steps per SAC gradient step
     learning_starts: int = 10_000  # uniformly random steps before SAC updates (RL Zoo value)
     checkpoint_every: int = 25_000  # steps between saves of the unfinished run (resumable)
