@@ -68,9 +68,15 @@ def trained_policy(task_name: str, algo: str, steps: int, seed: int, root: Path)
 
 
 def evaluate_baseline(
-    task_name: str, algo: str, steps: int, seed: int, episodes: int, root: Path
+    task_name: str,
+    algo: str,
+    steps: int,
+    seed: int,
+    episodes: int,
+    root: Path,
+    episode_seed: int = 0,
 ) -> BaselineResult:
-    """Train (if needed) and roll out one baseline over `episodes` seeded episodes."""
+    """Train (if needed) and roll out one baseline on episode seeds episode_seed.. ."""
     task = get_task(task_name)
     out = trained_policy(task_name, algo, steps, seed, root)
     parallel = min(50, episodes)
@@ -79,6 +85,7 @@ def evaluate_baseline(
         task.episode_length,
         lambda _, space: TorchScriptPolicy(out / "policy.pt", space.low, space.high),
         episodes,
+        seed=episode_seed,
         parallel=parallel,
         progress=False,
     )

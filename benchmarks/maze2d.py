@@ -4,12 +4,16 @@ For every task x training seed, STP is trained once with the task's defaults (ca
 --root as `<task>-seed<S>`; `--arrivals` also trains the earlier pipeline, the controller's
 arrival-to-arrival episodes and sparse critic target, as `<task>-arrivals-seed<S>`), then
 each planner variant is evaluated on episode seeds --episode-seed .. + episodes - 1
-(cached in the run's eval/ folder). A variant's score is the mean over training seeds
-of each seed's mean episode score, +- the standard error over seeds, for the D4RL plain
-sum ("d4rl") and, for Maze2D, the after-first-arrival score ("sticky", see
-stp/evaluation/scores.py; AntMaze episodes end on arrival, so its one protocol is
-D4RL's). Records are merged into benchmarks/results/<domain>.json (maze2d.json,
-antmaze.json), one per (task, variant, protocol, episode seeds), replacing older ones.
+(cached in the run's eval/ folder). The variant `iql` is d3rlpy's IQL (IQL's D4RL
+settings; AntMaze: reward - 1, expectile 0.9, temperature 10), trained for
+--baseline-steps on the same file with the same training seed and rolled out on the
+same episode seeds by the same loop (needs `bash benchmarks/setup_d3rlpy.sh`). A
+variant's score is the mean over training seeds of each seed's mean episode score, +- the
+standard error over seeds, for the D4RL plain sum ("d4rl") and, for Maze2D, the
+after-first-arrival score ("sticky", see stp/evaluation/scores.py; AntMaze episodes end
+on arrival, so its one protocol is D4RL's). Records are merged into
+benchmarks/results/<domain>.json (maze2d.json, antmaze.json), one per (task, variant,
+protocol, episode seeds, training steps), replacing older ones.
 
     python benchmarks/maze2d.py --tasks maze2d-medium --seeds 0 1 2 --episodes 50 \\
         --variants stp stp-no-warm-start stp-no-psi stp-k1-no-warm-start
@@ -36,6 +40,7 @@ from typing import Any
 
 import numpy as np
 from _common import OUT, table
+from _d3rlpy import evaluate_baseline
 from _sweep import LocalJobs, Needs, RayJobs
 
 from stp.data.sources import generate_if_missing
@@ -67,6 +72,7 @@ VARIANTS: dict[str, PlannerConfig] = {
     "stp-k2-no-warm-start": PlannerConfig(sampling_steps=2, warm_start=False),
     "stp-arrivals": PlannerConfig(),
 }
+BASELINES = ("iql",)  # d3rlpy baselines, trained on the same files (benchmarks/_d3rlpy.py)
 
 
 def train_config(
@@ -143,6 +149,7 @@ class Sweep:
     episodes: int
     episode_seed: int  # first episode seed
     root: Path | None  # run directories: <root>/<task>[-arrivals]-seed<S>; runs/<domain>
+    baseline_steps: int = 20_000  # gradient steps of the d3rlpy baselines
 
 
 def run_sweep(
@@ -160,16 +167,22 @@ def run_sweep(
     def root(task: str) -> Path:
         return sweep.root or Path("runs") / get_task(task).domain
 
+    planners = [v for v in sweep.variants if v not in BASELINES]
+
     configs = {
         (task, seed, arrivals): train_config(task, seed, sweep.steps, root(task), arrivals, base)
         for task in sweep.tasks
-        for arrivals in sorted({v == "stp-arrivals" for v in sweep.variants})
+        for arrivals in sorted({v == "stp-arrivals" for v in planners})
         for seed in sweep.seeds
     }
-    data = {}
-    for (task, _, _), config in configs.items():
-        if task not in data:
-            data[task] = jobs.submit(prepared_data, config, needs=Needs(cpus=1))
+    data = {
+        task: jobs.submit(
+            prepared_data,
+            train_config(task, sweep.seeds[0], sweep.steps, root(task), False, base),
+            needs=Needs(cpus=1),
+        )
+        for task in sweep.tasks
+    }
     progress = isinstance(jobs, LocalJobs)  # no progress bars from Ray's workers
     runs = {
         key: jobs.submit(trained_run, config, data[key[0]], device, progress, needs=needs)
@@ -178,6 +191,21 @@ def run_sweep(
     evaluations: dict[tuple[str, str], list[Any]] = {}
     for task in sweep.tasks:
         for variant in sweep.variants:
+            if variant in BASELINES:
+                evaluations[(task, variant)] = [
+                    jobs.submit(
+                        baseline_evaluated,
+                        task,
+                        variant,
+                        seed,
+                        sweep,
+                        root(task),
+                        data[task],
+                        needs=Needs(cpus=needs.cpus),
+                    )
+                    for seed in sweep.seeds
+                ]
+                continue
             evaluations[(task, variant)] = [
                 jobs.submit(
                     evaluated,
@@ -194,6 +222,26 @@ def run_sweep(
     for (task, variant), handles in evaluations.items():
         rows += records(task, variant, jobs.gather(handles), sweep)
     return rows
+
+
+def baseline_evaluated(
+    task: str, algo: str, seed: int, sweep: Sweep, root: Path, data_file: Path | None
+) -> dict:
+    """Job: a d3rlpy baseline's evaluation, in the fields of an STP evaluation JSON.
+
+    Cached beside its exported policy; `data_file` is passed so the job waits for the data.
+    """
+    out = root / f"{task}-d3rlpy-{algo}-{sweep.baseline_steps}steps-seed{seed}"
+    cached = out / f"eval-n{sweep.episodes}-seed{sweep.episode_seed}.json"
+    if not cached.exists():
+        result = evaluate_baseline(
+            task, algo, sweep.baseline_steps, seed, sweep.episodes, root, sweep.episode_seed
+        )
+        summary = dataclasses.asdict(result.summary)
+        summary.update(train_step=sweep.baseline_steps, train_seconds=result.train_seconds)
+        out.mkdir(parents=True, exist_ok=True)
+        cached.write_text(json.dumps(summary, indent=2) + "\n")
+    return json.loads(cached.read_text())
 
 
 def over_seeds(values: list[float]) -> tuple[float, float | None]:
@@ -222,7 +270,7 @@ def records(task: str, variant: str, results: list[dict], sweep: Sweep) -> list[
                 "per_seed": [round(v, 2) for v in per_seed],
                 "success_rate": round(float(np.mean([r["success_rate"] for r in results])), 3),
                 "train_steps": results[0]["train_step"],
-                "preset": "cpu",
+                "preset": "d3rlpy" if variant in BASELINES else "cpu",
                 "date": time.strftime("%Y-%m-%d", time.gmtime()),
             }
         )
@@ -243,7 +291,10 @@ def main() -> None:
     parser = argparse.ArgumentParser(description=__doc__)
     parser.add_argument("--tasks", nargs="+", default=["maze2d-umaze", "maze2d-medium"])
     parser.add_argument("--seeds", nargs="+", type=int, default=[0, 1, 2])
-    parser.add_argument("--variants", nargs="+", default=["stp"], choices=sorted(VARIANTS))
+    parser.add_argument(
+        "--variants", nargs="+", default=["stp"], choices=sorted([*VARIANTS, *BASELINES])
+    )
+    parser.add_argument("--baseline-steps", type=int, default=20_000, help="gradient steps of iql")
     parser.add_argument("--steps", type=int, default=None, help="training steps (task default)")
     parser.add_argument("--episodes", type=int, default=50)
     parser.add_argument(
@@ -269,7 +320,7 @@ def main() -> None:
     args = parser.parse_args()
     sweep = Sweep(
         args.tasks, args.seeds, args.variants, args.steps, args.episodes, args.episode_seed,
-        args.root,
+        args.root, args.baseline_steps,
     )  # fmt: skip
     gpus = args.gpus_per_job
     if gpus is None:

@@ -60,3 +60,39 @@ def test_a_tiny_sweep_on_ray_gives_the_records_of_a_local_one(
         "maze2d-umaze-seed0",
         "maze2d-umaze-seed1",
     ]
+
+
+def test_the_iql_variant_gives_records_beside_stp_s_from_its_cached_evaluations(
+    tiny_config: TrainConfig, tmp_path: Path, monkeypatch: pytest.MonkeyPatch
+):
+    import numpy as np
+    from _d3rlpy import BaselineResult
+
+    from stp.evaluation.scores import summarize
+    from stp.tasks import get_task
+
+    task = get_task("maze2d-umaze")
+    calls = []
+
+    def fake_baseline(name, algo, steps, seed, episodes, root, episode_seed):
+        calls.append((name, algo, steps, seed, episodes, episode_seed))
+        rewards = np.zeros((episodes, task.episode_length))
+        rewards[:, -(10 + seed) :] = 1.0  # seed s: the last 10 + s steps rewarded
+        return BaselineResult(summarize(task, rewards, np.ones(episodes, bool)), 1.0, 0.0)
+
+    monkeypatch.setattr(maze2d, "evaluate_baseline", fake_baseline)
+    sweep = maze2d.Sweep(["maze2d-umaze"], [0, 1], ["iql"], 20, 2, 1000, tmp_path, 300)
+    records = maze2d.run_sweep(sweep, LocalJobs(), base=tiny_config)
+    again = maze2d.run_sweep(sweep, LocalJobs(), base=tiny_config)  # from the cache
+
+    assert calls == [("maze2d-umaze", "iql", 300, s, 2, 1000) for s in (0, 1)]
+    assert records == again
+    assert [(r["variant"], r["protocol"], r["seeds"]) for r in records] == [
+        ("iql", "d4rl", 2),
+        ("iql", "sticky", 2),
+    ]
+    expected = [task.normalize_score(10 + s) for s in (0, 1)]
+    assert records[0]["per_seed"] == [round(v, 2) for v in expected]
+    assert records[0]["preset"] == "d3rlpy" and records[0]["train_steps"] == 300
+    assert records[0]["episode_seeds"] == "1000..1001"
+    assert not any(p.name.startswith("maze2d-umaze-seed") for p in tmp_path.iterdir())
