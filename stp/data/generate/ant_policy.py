@@ -26,6 +26,7 @@ from stp.data.generate.sac_runs import (
     partial_paths,
     remove_partial,
     save_partial,
+    write_record,
 )
 from stp.envs.ant_direction import DirectionFollowingAnt
 
@@ -61,11 +62,6 @@ class AntPolicyRecord:
 
 def ant_policy_path(seed: int, data_dir: Path) -> Path:
     return data_dir / "behaviour" / f"ant-direction-sac-seed{seed}.zip"
-
-
-def _write_record(path: Path, record: AntPolicyRecord) -> None:
-    text = json.dumps(asdict(record), indent=2)
-    atomic_write(path, lambda tmp: tmp.write_text(text))
 
 
 def direction_speed(model: SAC, episodes: int, seed: int, length: int = 500) -> float:
@@ -124,7 +120,7 @@ def train_ant_policy(
         record.sac_steps = step
         bar.set_postfix(speed=f"{speed:.2f}")
         save_partial(model, policy_path)
-        _write_record(partial_record, record)
+        write_record(partial_record, record)
 
     class Checkpoints(BaseCallback):
         def _on_step(self) -> bool:
@@ -149,7 +145,7 @@ def train_ant_policy(
     record.evaluations.append((model.num_timesteps, speed))
     record.sac_steps = model.num_timesteps
     atomic_write(policy_path, model.save, ".zip")
-    _write_record(policy_path.with_suffix(".json"), record)
+    write_record(policy_path.with_suffix(".json"), record)
     remove_partial(policy_path)
     return record
 

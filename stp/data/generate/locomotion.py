@@ -33,6 +33,7 @@ from stp.data.generate.sac_runs import (
     partial_paths,
     remove_partial,
     save_partial,
+    write_record,
 )
 from stp.envs.rollout import rollout
 from stp.tasks import TaskSpec
@@ -76,11 +77,6 @@ def robot_name(task: TaskSpec) -> str:
 
 def behaviour_policy_path(task: TaskSpec, seed: int, data_dir: Path) -> Path:
     return data_dir / "behaviour" / f"{robot_name(task)}-sac-seed{seed}.zip"
-
-
-def _write_json(path: Path, record: BehaviourRecord, indent: int | None = None) -> None:
-    text = json.dumps(asdict(record), indent=indent)
-    atomic_write(path, lambda tmp: tmp.write_text(text))
 
 
 @dataclass
@@ -179,7 +175,7 @@ def train_behaviour_policy(
 
     def checkpoint() -> None:
         save_partial(model, policy_path)
-        _write_json(partial_record, record)
+        write_record(partial_record, record, indent=None)
 
     class StopAtTarget(BaseCallback):
         def _on_step(self) -> bool:
@@ -231,7 +227,7 @@ def train_behaviour_policy(
         },
     )
     atomic_write(policy_path, model.save, ".zip")
-    _write_json(policy_path.with_suffix(".json"), record, indent=2)
+    write_record(policy_path.with_suffix(".json"), record)
     remove_partial(policy_path)
     return record
 

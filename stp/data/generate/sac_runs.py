@@ -8,8 +8,10 @@ model, replay buffer and record beside the final policy every few thousand steps
 
 from __future__ import annotations
 
+import json
+from dataclasses import asdict
 from pathlib import Path
-from typing import TYPE_CHECKING
+from typing import TYPE_CHECKING, Any
 
 import gymnasium as gym
 
@@ -58,3 +60,9 @@ def save_partial(model: SAC, policy_path: Path) -> None:
 def remove_partial(policy_path: Path) -> None:
     for path in partial_paths(policy_path):
         path.unlink(missing_ok=True)
+
+
+def write_record(path: Path, record: Any, indent: int | None = 2) -> None:
+    """A policy's record dataclass as JSON, written atomically (a kill leaves the old one)."""
+    text = json.dumps(asdict(record), indent=indent)
+    atomic_write(path, lambda tmp: tmp.write_text(text))
