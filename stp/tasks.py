@@ -124,6 +124,9 @@ def _build_registry() -> dict[str, TaskSpec]:
                 absorbing_end=True,
                 relative_xy=True,
                 velocity_dims=(2, 3),
+                # Large: 24k steps (207.0 +- 4.6 over 3 seeds, 96% success) against 6k
+                # (158.8 +- 1.1, 71%); Medium did not gain (benchmarks/RESULTS.md).
+                train_steps=24_000 if maze == "large" else 6000,
             )
         )
     for size, gym_size in (("medium", "Medium"), ("large", "Large")):

@@ -22,6 +22,7 @@ def test_tasks_prints_the_registry(capsys):
     main(["tasks"])
     out = capsys.readouterr().out
     assert "| maze2d-large | PointMaze_Large-v3 | 32 | 15 | 3 | 30 | 800 |" in out
+    assert "| 6.7 | 273.99 | generated | 24000 |" in out  # Large trains 24k steps
     assert "antmaze-large-diverse" in out and "relocate-expert" in out
 
 

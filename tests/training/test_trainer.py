@@ -174,6 +174,8 @@ def test_steps_default_to_the_tasks_when_not_given(tiny_config: TrainConfig):
     assert config.steps == 6000
     hopper = resolve_config(dataclasses.replace(tiny_config, task="hopper-medium", steps=None))
     assert hopper.steps == 24_000
+    large = resolve_config(dataclasses.replace(tiny_config, task="maze2d-large", steps=None))
+    assert large.steps == 24_000
     assert resolve_config(dataclasses.replace(tiny_config, steps=30)).steps == 30
 
 
