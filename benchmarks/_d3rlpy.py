@@ -37,7 +37,7 @@ class TorchScriptPolicy:
         self.module = torch.jit.load(str(path))
         self.low, self.high = low, high
 
-    def act(self, observations: np.ndarray) -> PolicyStep:
+    def act(self, observations: np.ndarray, rows: np.ndarray | None = None) -> PolicyStep:
         with torch.inference_mode():
             actions = self.module(torch.as_tensor(observations, dtype=torch.float32)).numpy()
         return PolicyStep(np.clip(actions, self.low, self.high))
@@ -92,5 +92,5 @@ def evaluate_baseline(
     return BaselineResult(
         summarize(task, result.rewards, result.successes),
         json.loads((out / "train_seconds.json").read_text())["seconds"],
-        result.policy_seconds / max(result.policy_calls, 1) / parallel,
+        result.policy_seconds / max(result.policy_actions, 1),
     )

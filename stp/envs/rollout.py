@@ -1,9 +1,14 @@
 """Episodes of a batched policy in many environments at once (one policy call per step).
 
-Any object with `act(observations (N, obs_dim)) -> step` (where `step.actions` is
-(N, act_dim)) can be rolled out: the STP planner, or a baseline policy, so that every
-method is scored by the same loop and the same episode seeds. The loop takes an
-environment factory, not a task, so data generators can use it as well as evaluation.
+Any object with `act(observations (n, obs_dim), rows) -> step` (where `step.actions` is
+(n, act_dim)) can be rolled out: the STP planner, or a baseline policy, so that every
+method is scored by the same loop and the same episode seeds. Once an episode has
+terminated (an AntMaze arrival, a fallen hopper) the policy is asked for the others only:
+`rows` says which of the batch's environments the n observations are (None: all of
+them, in order), so a policy that keeps state per environment (the planner's previous
+plans and noise streams) keeps it straight, and a stateless one ignores it. The loop
+takes an environment factory, not a task, so data generators can use it as well as
+evaluation.
 """
 
 from __future__ import annotations
@@ -19,7 +24,7 @@ from tqdm import tqdm
 
 
 class BatchedPolicy(Protocol):
-    def act(self, observations: np.ndarray) -> Any: ...
+    def act(self, observations: np.ndarray, rows: np.ndarray | None = None) -> Any: ...
 
 
 # (index of the first episode of the batch, action space) -> a fresh policy for the batch
@@ -32,9 +37,11 @@ class RolloutResult:
     rewards: np.ndarray  # (episodes, T) reward of every step (0 after a termination)
     successes: np.ndarray  # (episodes,) bool: the env reported info["success"] at some step
     paths: np.ndarray  # (episodes, T + 1, obs_dim) visited states
-    recorded: dict[int, Any] = field(default_factory=dict)  # step -> first batch's policy output
+    # step -> the first batch's policy output, at recorded steps where no episode had ended
+    recorded: dict[int, Any] = field(default_factory=dict)
     policy_seconds: float = 0.0  # wall time spent in the policy
     policy_calls: int = 0  # policy calls (one per environment step per batch)
+    policy_actions: int = 0  # actions asked for: environments in each call, summed
 
     @property
     def returns(self) -> np.ndarray:
@@ -58,7 +65,7 @@ def rollout(
     successes = np.zeros(episodes, dtype=bool)
     paths: list[np.ndarray] = []
     recorded: dict[int, Any] = {}
-    seconds, calls = 0.0, 0
+    seconds, calls, actions_asked = 0.0, 0, 0
     bar = tqdm(
         total=episodes * episode_length,
         desc=desc,
@@ -70,17 +77,28 @@ def rollout(
         envs: list[Any] = [make_env() for _ in ids]
         policy = make_policy(first, envs[0].action_space)
         obs = np.stack([env.reset(seed=seed + i)[0] for env, i in zip(envs, ids, strict=True)])
+        action_dim = envs[0].action_space.shape[0]
         path = [obs]
         for step in range(episode_length):
+            running = np.array([not isinstance(env, _Finished) for env in envs])
             tick = time.perf_counter()
-            decision = policy.act(obs)
+            if running.all():
+                decision = policy.act(obs)
+                actions = decision.actions
+            else:  # ask only for the episodes still running; the others' actions are unused
+                rows = np.flatnonzero(running)
+                decision = policy.act(obs[rows], rows)
+                chosen = np.asarray(decision.actions)
+                actions = np.zeros((len(envs), action_dim), dtype=chosen.dtype)
+                actions[rows] = chosen
             seconds += time.perf_counter() - tick
             calls += 1
-            if first == 0 and step in record_steps:
+            actions_asked += int(running.sum())
+            if first == 0 and step in record_steps and running.all():
                 recorded[step] = decision
             next_obs = []
             for j, env in enumerate(envs):
-                o, reward, terminated, _, info = env.step(decision.actions[j])
+                o, reward, terminated, _, info = env.step(actions[j])
                 rewards[ids[j], step] = reward
                 successes[ids[j]] |= bool(info.get("success", False))
                 next_obs.append(o)
@@ -101,7 +119,9 @@ def rollout(
             env.close()
         paths.append(np.stack(path, axis=1))
     bar.close()
-    return RolloutResult(rewards, successes, np.concatenate(paths), recorded, seconds, calls)
+    return RolloutResult(
+        rewards, successes, np.concatenate(paths), recorded, seconds, calls, actions_asked
+    )
 
 
 class _Finished:

@@ -96,6 +96,8 @@ def evaluate_run(
         "seed": seed,
         "returns": result.returns.tolist(),
         "seconds_per_planner_call": result.policy_seconds / max(result.policy_calls, 1),
+        # Ended episodes (AntMaze arrivals, falls) are not planned for: actions planned.
+        "planned_actions": result.policy_actions,
         # Share of decisions at which every candidate touched a wall (the critic chose).
         "no_feasible_candidate_share": no_feasible_share(planners),
         "environments_per_call": min(parallel, episodes),

@@ -172,9 +172,21 @@ class STPPlanner:
         self.previous = None
 
     @torch.inference_mode()
-    def act(self, observations: np.ndarray) -> PlanStep:
-        """observations (N, obs_dim) -> actions and the plans behind them."""
+    def act(self, observations: np.ndarray, rows: np.ndarray | None = None) -> PlanStep:
+        """observations (n, obs_dim) -> actions and the plans behind them.
+
+        `rows` says which of the batch's environments the observations are (default: all,
+        in order); each keeps its own noise stream and previous plan, so planning only
+        the episodes still running changes nothing for them. The first call after a
+        reset covers every environment.
+        """
         n, c, h = len(observations), self.candidates, self.run.horizon
+        if rows is None:
+            index = torch.arange(n, device=self.device)
+        else:
+            if self.previous is None:
+                raise ValueError("the first act() after a reset must plan every environment")
+            index = torch.as_tensor(rows, dtype=torch.long, device=self.device)
         observations_t = torch.as_tensor(observations, dtype=torch.float32, device=self.device)
         state = self.run.normalizer.normalize(observations_t)
         while len(self.generators) < n:
@@ -182,12 +194,14 @@ class STPPlanner:
             self.generators.append(torch.Generator(device=self.device).manual_seed(seed))
         noise = torch.cat(
             [
-                torch.randn((c, h, state.shape[1]), generator=g, device=self.device)
-                for g in self.generators[:n]
+                torch.randn(
+                    (c, h, state.shape[1]), generator=self.generators[i], device=self.device
+                )
+                for i in index.tolist()
             ]
-        )  # (N*C, H, D)
+        )  # (n*C, H, D)
         if self.config.warm_start and self.previous is not None:
-            previous = self.previous
+            previous = self.previous[index]
             if self.config.warm_start_shift:
                 previous = shift_one_step(previous, self.run.stride)
             shape = noise.shape
@@ -223,7 +237,11 @@ class STPPlanner:
         chosen = plans.view(n, c, h, -1)[torch.arange(n, device=self.device), best]  # (N, H, D)
         actions = self.run.networks.inverse_dynamics(chosen[:, 0], chosen[:, 1])
         actions = torch.clamp(actions, self.action_low, self.action_high)
-        self.previous = chosen
+        if rows is None:
+            self.previous = chosen
+        else:
+            assert self.previous is not None
+            self.previous[index] = chosen
         return PlanStep(
             actions=actions.cpu().numpy().astype(np.float64),
             candidate_plans=plans_raw,

@@ -29,9 +29,11 @@ class FakePolicy:
     rule: str
     high: np.ndarray
     seen: list[np.ndarray] = field(default_factory=list)
+    rows: list[np.ndarray | None] = field(default_factory=list)
 
-    def act(self, observations: np.ndarray) -> Step:
+    def act(self, observations: np.ndarray, rows: np.ndarray | None = None) -> Step:
         self.seen.append(observations.copy())
+        self.rows.append(rows)
         if self.rule == "zero":
             actions = np.zeros((len(observations), len(self.high)))
         elif self.rule == "max":
@@ -199,3 +201,18 @@ def test_hopper_fallen_env_does_not_stop_the_others() -> None:
     steps = [_hopper_by_hand(seed)[2] for seed in (0, 1)]
     assert steps[0] != steps[1]
     assert alone.policy_calls == sum(steps)
+
+
+def test_a_fallen_hopper_is_no_longer_planned_for_and_the_other_is_named_by_its_row() -> None:
+    result, factory = _run(HOPPER, "max", episodes=2, parallel=2, seed=0)
+    steps = [_hopper_by_hand(seed)[2] for seed in (0, 1)]
+    first_down, last = int(np.argmin(steps)), int(np.argmax(steps))
+    policy = factory.policies[0]
+    # Both until the first fall; then only the other one, named by its row in the batch.
+    calls = list(zip(policy.seen, policy.rows, strict=True))
+    assert [len(o) for o, r in calls if r is None] == [2] * min(steps)
+    later = [(o, r) for o, r in calls if r is not None]
+    assert len(later) == max(steps) - min(steps)
+    assert all(len(o) == 1 and r.tolist() == [last] for o, r in later)
+    assert result.policy_actions == sum(steps)
+    assert first_down != last

@@ -368,3 +368,24 @@ def test_compile_failure_falls_back_to_eager(monkeypatch, capsys):
     np.testing.assert_allclose(fallback.act(obs).actions, eager.act(obs).actions, atol=1e-6)
     err = capsys.readouterr().err
     assert "--compile failed (RuntimeError: no C++ compiler found)" in err and "eagerly" in err
+
+
+@pytest.mark.parametrize("use_warm_start", [True, False])
+def test_planning_a_subset_of_rows_matches_planning_them_all(use_warm_start):
+    """Rows left out (finished episodes) change nothing for the others' plans or noise."""
+    run = make_run()
+    obs = np.array([obs_at(1, 2), obs_at(3, 2), obs_at(3, 3)], dtype=np.float32)
+    config = PlannerConfig(candidates=3, warm_start=use_warm_start)
+    everyone = STPPlanner(run, config, -np.ones(ACT), np.ones(ACT))
+    some = STPPlanner(run, config, -np.ones(ACT), np.ones(ACT))
+    for step in range(3):
+        full = everyone.act(obs)
+        if step == 0:
+            part = some.act(obs)
+            np.testing.assert_array_equal(part.actions, full.actions)
+            continue
+        part = some.act(obs[[0, 2]], np.array([0, 2]))
+        np.testing.assert_allclose(part.actions, full.actions[[0, 2]], atol=1e-6)
+        np.testing.assert_allclose(part.candidates, full.candidates[[0, 2]], atol=1e-6)
+    with pytest.raises(ValueError, match="first act"):
+        STPPlanner(run, config, -np.ones(ACT), np.ones(ACT)).act(obs[:1], np.array([1]))

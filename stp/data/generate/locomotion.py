@@ -91,7 +91,7 @@ class _SACPolicy:
     model: SAC
     deterministic: bool
 
-    def act(self, observations: np.ndarray) -> _SACStep:
+    def act(self, observations: np.ndarray, rows: np.ndarray | None = None) -> _SACStep:
         actions, _ = self.model.predict(observations, deterministic=self.deterministic)
         return _SACStep(actions)
 
