@@ -1,0 +1,91 @@
+"""Do a run's sampled plans move like its data? x, y of plans against the windows they start from.
+
+Draws windows from the run's own training data, samples plans from noise (K steps, no
+warm start) conditioned on each window's first state, and compares the plans' x, y with
+the windows': the move from s_k at a few tokens, the error against the data at each,
+and the mean move per token. A model whose plans follow its data moves about as far as
+the data does; one whose positions are not tied to s_k jumps farther (see RESULTS.md,
+AntMaze-Medium-Play).
+
+    python benchmarks/plan_fidelity.py runs/antmaze-24k/antmaze-medium-play-seed0
+"""
+
+from __future__ import annotations
+
+import argparse
+import json
+from pathlib import Path
+
+import numpy as np
+import torch
+
+from stp.data.sources import load_task_episodes
+from stp.data.windows import WindowDataset
+from stp.planning.sampler import sample_plans
+from stp.training.run_dir import load_run, read_config
+
+
+def main() -> None:
+    parser = argparse.ArgumentParser(description=__doc__)
+    parser.add_argument("run_dir", type=Path)
+    parser.add_argument("--windows", type=int, default=256)
+    parser.add_argument("--steps", type=int, default=None, help="K (default: the task's)")
+    parser.add_argument("--seed", type=int, default=0)
+    args = parser.parse_args()
+    run, config = load_run(args.run_dir), read_config(args.run_dir)
+    task = run.task
+    episodes = load_task_episodes(
+        task,
+        source=config.data.source,
+        path=config.data.path,
+        data_dir=config.data.data_dir,
+        num_transitions=config.data.num_transitions,
+        seed=config.data.seed,
+        maze_paths=config.data.maze_paths,
+        minari_id=config.data.minari_id,
+    )
+    dataset = WindowDataset(
+        episodes,
+        run.horizon,
+        run.stride,
+        config.discount,  # type: ignore[arg-type]
+        task.absorbing_end,
+        normalizer=run.normalizer,
+        reward_shift=config.reward_shift,  # type: ignore[arg-type]
+        rest_dims=task.velocity_dims if config.data.maze_paths == "goal" else (),
+    )
+    generator = torch.Generator().manual_seed(args.seed)
+    windows = dataset.sample(args.windows, generator).windows  # normalised (B, H, D)
+    with torch.inference_mode():
+        noise = torch.randn(windows.shape, generator=generator)
+        plans = sample_plans(
+            run.networks.sampling_model,
+            windows[:, 0],
+            noise,
+            args.steps or task.sampling_steps,
+            0.0,
+            run.step_conditioned,
+            min_trained_step=run.min_trained_step,
+        )
+    data_xy = run.normalizer.unnormalize(windows)[..., :2].numpy()
+    plan_xy = run.normalizer.unnormalize(plans)[..., :2].numpy()
+    rows = []
+    for k in sorted({1, 2, 5, 10, run.horizon // 2, run.horizon - 1}):
+        rows.append(
+            {
+                "token": k,
+                "data_move": float(np.linalg.norm(data_xy[:, k] - data_xy[:, 0], axis=-1).mean()),
+                "plan_move": float(np.linalg.norm(plan_xy[:, k] - plan_xy[:, 0], axis=-1).mean()),
+                "plan_error": float(np.linalg.norm(plan_xy[:, k] - data_xy[:, k], axis=-1).mean()),
+            }
+        )
+    per_token = {
+        "data": float(np.linalg.norm(np.diff(data_xy, axis=1), axis=-1).mean()),
+        "plans": float(np.linalg.norm(np.diff(plan_xy, axis=1), axis=-1).mean()),
+    }
+    print(json.dumps({"run": str(args.run_dir), "step": run.step, "tokens": rows,
+                      "mean_move_per_token": per_token}, indent=2))  # fmt: skip
+
+
+if __name__ == "__main__":
+    main()
