@@ -19,10 +19,10 @@ from pathlib import Path
 import numpy as np
 import torch
 
-from stp.data.sources import load_task_episodes
 from stp.data.windows import WindowDataset
 from stp.planning.sampler import sample_plans
 from stp.training.run_dir import load_run, read_config
+from stp.training.trainer import training_episodes
 
 
 def main() -> None:
@@ -34,16 +34,7 @@ def main() -> None:
     args = parser.parse_args()
     run, config = load_run(args.run_dir), read_config(args.run_dir)
     task = run.task
-    episodes = load_task_episodes(
-        task,
-        source=config.data.source,
-        path=config.data.path,
-        data_dir=config.data.data_dir,
-        num_transitions=config.data.num_transitions,
-        seed=config.data.seed,
-        maze_paths=config.data.maze_paths,
-        minari_id=config.data.minari_id,
-    )
+    episodes = training_episodes(task, config.data)
     dataset = WindowDataset(
         episodes,
         run.horizon,

@@ -31,6 +31,7 @@ from torch.utils.tensorboard import SummaryWriter
 from tqdm import tqdm
 
 from stp.data.checks import check_task_dimensions, check_windows
+from stp.data.episodes import Episodes
 from stp.data.sources import load_task_episodes
 from stp.data.windows import Normalizer, ReturnScaler, WindowBatch, WindowDataset
 from stp.device import check_bf16
@@ -45,7 +46,13 @@ from stp.training.checkpoint import (
     load_checkpoint,
     save_checkpoint,
 )
-from stp.training.config import TrainConfig, config_to_dict, is_resolved, resolve_config
+from stp.training.config import (
+    DataConfig,
+    TrainConfig,
+    config_to_dict,
+    is_resolved,
+    resolve_config,
+)
 from stp.training.distributed import Ranks, process_group, rank_seed
 from stp.training.replicas import Replicas
 from stp.training.run_dir import (
@@ -128,16 +135,7 @@ def _train(
     checkpoint keeps the statistics the run was started with.
     """
     # 1. Data: windows, critic targets and inverse-dynamics tuples (every rank loads them).
-    episodes = load_task_episodes(
-        task,
-        source=config.data.source,
-        path=config.data.path,
-        data_dir=config.data.data_dir,
-        num_transitions=config.data.num_transitions,
-        seed=config.data.seed,
-        maze_paths=config.data.maze_paths,
-        minari_id=config.data.minari_id,
-    )
+    episodes = training_episodes(task, config.data)
     check_task_dimensions(task, episodes)
     check_windows(episodes, config.horizon, config.stride)  # type: ignore[arg-type]
     fingerprint = episodes.fingerprint()
@@ -216,6 +214,20 @@ def _train(
                         save_checkpoint(paths.periodic(done), snapshot)
     ranks.barrier()  # no rank returns before rank 0 has written the last checkpoint
     return paths.root
+
+
+def training_episodes(task: TaskSpec, data: DataConfig) -> Episodes:
+    """The episodes a run with these data settings trains on (benchmarks read them too)."""
+    return load_task_episodes(
+        task,
+        source=data.source,
+        path=data.path,
+        data_dir=data.data_dir,
+        num_transitions=data.num_transitions,
+        seed=data.seed,
+        maze_paths=data.maze_paths,
+        minari_id=data.minari_id,
+    )
 
 
 def resume_training(
