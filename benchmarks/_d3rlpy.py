@@ -50,6 +50,11 @@ class BaselineResult:
     seconds_per_action: float  # policy time per environment step during evaluation
 
 
+def baseline_dir(task_name: str, algo: str, steps: int, seed: int, root: Path) -> Path:
+    """Where one baseline's exported policy (and anything cached beside it) lives."""
+    return root / f"{task_name}-d3rlpy-{algo}-{steps}steps-seed{seed}"
+
+
 def trained_policy(task_name: str, algo: str, steps: int, seed: int, root: Path) -> Path:
     """Train `algo` on the task's generated data unless already done; returns its dir."""
     if not D3RLPY_PYTHON.exists():
@@ -57,7 +62,7 @@ def trained_policy(task_name: str, algo: str, steps: int, seed: int, root: Path)
             f"{D3RLPY_PYTHON} not found; run `bash benchmarks/setup_d3rlpy.sh` first"
         )
     task = get_task(task_name)
-    out = root / f"{task.name}-d3rlpy-{algo}-{steps}steps-seed{seed}"
+    out = baseline_dir(task.name, algo, steps, seed, root)
     if not (out / "policy.pt").exists():
         data = generated_dataset_path(task.name, default_num_transitions(task), 0)
         command = [str(D3RLPY_PYTHON), "benchmarks/d3rlpy_train.py", "--data", str(data)]

@@ -40,7 +40,7 @@ from typing import Any
 
 import numpy as np
 from _common import OUT, table
-from _d3rlpy import evaluate_baseline
+from _d3rlpy import baseline_dir, evaluate_baseline
 from _sweep import LocalJobs, Needs, RayJobs
 
 from stp.data.sources import generate_if_missing
@@ -231,7 +231,7 @@ def baseline_evaluated(
 
     Cached beside its exported policy; `data_file` is passed so the job waits for the data.
     """
-    out = root / f"{task}-d3rlpy-{algo}-{sweep.baseline_steps}steps-seed{seed}"
+    out = baseline_dir(task, algo, sweep.baseline_steps, seed, root)
     cached = out / f"eval-n{sweep.episodes}-seed{sweep.episode_seed}.json"
     if not cached.exists():
         result = evaluate_baseline(
