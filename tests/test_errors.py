@@ -179,6 +179,25 @@ def test_windows_the_episodes_cannot_fill_are_refused(tiny_config: TrainConfig, 
     assert "the longest episode has 100 steps" in one_line_error(argv, capsys)
 
 
+def test_checkpoint_from_before_a_config_key_was_added_still_loads(tiny_config: TrainConfig):
+    # A run saved by an older version has no `data.minari_id` in either file; loading it
+    # must fill the default, not call the two files contradictory.
+    run_dir = trained_tiny(tiny_config)
+    paths = RunPaths(run_dir)
+    payload = torch.load(paths.last, weights_only=False)
+    del payload["config"]["data"]["minari_id"]
+    torch.save(payload, paths.last)
+    raw = json.loads(paths.config.read_text())
+    del raw["data"]["minari_id"]
+    paths.config.write_text(json.dumps(raw))
+    assert load_run(run_dir).step == payload["meta"]["step"]
+    # A key that really differs is still refused.
+    payload["config"]["data"]["seed"] = 7
+    torch.save(payload, paths.last)
+    with pytest.raises(checkpoint_module.CheckpointError, match="on data"):
+        load_run(run_dir)
+
+
 def test_config_json_that_disagrees_with_its_checkpoint(tiny_config: TrainConfig, capsys):
     run_dir = trained_tiny(tiny_config)
     config_file = RunPaths(run_dir).config

@@ -154,6 +154,10 @@ def check_config_matches(paths: RunPaths, config: TrainConfig, payload: dict) ->
     saved = payload.get("config")
     if saved is None:
         return
+    try:  # a checkpoint from before a config key was added gets that key's default
+        saved = config_to_dict(config_from_dict(saved))
+    except (TypeError, KeyError):
+        pass  # keys this version does not know: compared as they are
     wanted = config_to_dict(config)
     changed = sorted(
         k for k in wanted if k not in ("run_dir", "steps") and saved.get(k) != wanted[k]
