@@ -2,6 +2,7 @@
 
 from __future__ import annotations
 
+import contextlib
 import dataclasses
 import json
 from dataclasses import dataclass
@@ -154,10 +155,10 @@ def check_config_matches(paths: RunPaths, config: TrainConfig, payload: dict) ->
     saved = payload.get("config")
     if saved is None:
         return
-    try:  # a checkpoint from before a config key was added gets that key's default
+    # A checkpoint from before a config key was added gets that key's default; one with
+    # keys this version does not know is compared as it is.
+    with contextlib.suppress(TypeError, KeyError):
         saved = config_to_dict(config_from_dict(saved))
-    except (TypeError, KeyError):
-        pass  # keys this version does not know: compared as they are
     wanted = config_to_dict(config)
     changed = sorted(
         k for k in wanted if k not in ("run_dir", "steps") and saved.get(k) != wanted[k]
