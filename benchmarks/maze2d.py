@@ -66,6 +66,7 @@ VARIANTS: dict[str, PlannerConfig] = {
     "stp-no-warm-start": PlannerConfig(warm_start=False),
     "stp-no-psi": PlannerConfig(feasibility=False),
     "stp-psi-count": PlannerConfig(feasibility_mode="count"),
+    "stp-psi-prefix": PlannerConfig(feasibility_mode="prefix"),
     "stp-k1": PlannerConfig(sampling_steps=1),
     "stp-k2": PlannerConfig(sampling_steps=2),
     "stp-k1-no-warm-start": PlannerConfig(sampling_steps=1, warm_start=False),
