@@ -19,10 +19,9 @@ from pathlib import Path
 import numpy as np
 import torch
 
-from stp.data.windows import WindowDataset
 from stp.planning.sampler import sample_plans
 from stp.training.run_dir import load_run, read_config
-from stp.training.trainer import training_episodes
+from stp.training.trainer import training_episodes, training_windows
 
 
 def main() -> None:
@@ -35,16 +34,7 @@ def main() -> None:
     run, config = load_run(args.run_dir), read_config(args.run_dir)
     task = run.task
     episodes = training_episodes(task, config.data)
-    dataset = WindowDataset(
-        episodes,
-        run.horizon,
-        run.stride,
-        config.discount,  # type: ignore[arg-type]
-        task.absorbing_end,
-        normalizer=run.normalizer,
-        reward_shift=config.reward_shift,  # type: ignore[arg-type]
-        rest_dims=task.velocity_dims if config.data.maze_paths == "goal" else (),
-    )
+    dataset = training_windows(task, config, episodes, normalizer=run.normalizer)
     generator = torch.Generator().manual_seed(args.seed)
     windows = dataset.sample(args.windows, generator).windows  # normalised (B, H, D)
     with torch.inference_mode():

@@ -56,11 +56,10 @@ print(json.dumps(result))
 def quick_steps_per_s(batch: int = 64, rounds: int = 8, steps: int = 10) -> float:
     """Best-of-`rounds` train_step rate of the cpu preset on made-up maze2d-large windows."""
     from stp.data.episodes import Episodes
-    from stp.data.windows import WindowDataset
     from stp.tasks import get_task
     from stp.training.config import DataConfig, TrainConfig, resolve_config
     from stp.training.distributed import Ranks
-    from stp.training.trainer import build, train_step
+    from stp.training.trainer import build, train_step, training_windows
 
     task = get_task("maze2d-large")
     rng = np.random.default_rng(0)
@@ -75,9 +74,7 @@ def quick_steps_per_s(batch: int = 64, rounds: int = 8, steps: int = 10) -> floa
     config = resolve_config(
         TrainConfig(task=task.name, batch_size=batch, run_dir=Path("unused"), data=DataConfig())
     )
-    dataset = WindowDataset(
-        episodes, config.horizon, config.stride, config.discount, task.absorbing_end
-    )
+    dataset = training_windows(task, config, episodes)
     state = build(config, task, dataset, None, Ranks(0, 1, torch.device("cpu")))
     batches = [dataset.sample(batch, state.generator) for _ in range(steps)]
     for b in batches:  # warm-up

@@ -143,17 +143,12 @@ def _train(
         check_compatible(
             paths.last, payload, task.name, episodes.obs_dim, config.horizon, fingerprint
         )
-    dataset = WindowDataset(
+    dataset = training_windows(
+        task,
+        config,
         episodes,
-        config.horizon,  # type: ignore[arg-type]
-        config.stride,  # type: ignore[arg-type]
-        config.discount,  # type: ignore[arg-type]
-        task.absorbing_end,
         normalizer=Normalizer.from_state_dict(payload["normalizer"]) if payload else None,
         return_scaler=ReturnScaler.from_state_dict(payload["return_scaler"]) if payload else None,
-        terminal_penalty=task.terminal_penalty,
-        reward_shift=config.reward_shift,  # type: ignore[arg-type]
-        rest_dims=task.velocity_dims if config.data.maze_paths == "goal" else (),
     ).to(ranks.device)
 
     # 2. Build: networks, optimiser and the generator, restored when resuming.
@@ -227,6 +222,28 @@ def training_episodes(task: TaskSpec, data: DataConfig) -> Episodes:
         seed=data.seed,
         maze_paths=data.maze_paths,
         minari_id=data.minari_id,
+    )
+
+
+def training_windows(
+    task: TaskSpec,
+    config: TrainConfig,
+    episodes: Episodes,
+    normalizer: Normalizer | None = None,
+    return_scaler: ReturnScaler | None = None,
+) -> WindowDataset:
+    """The windows a run with `config` trains on (statistics from `episodes` unless given)."""
+    return WindowDataset(
+        episodes,
+        config.horizon,  # type: ignore[arg-type]
+        config.stride,  # type: ignore[arg-type]
+        config.discount,  # type: ignore[arg-type]
+        task.absorbing_end,
+        normalizer=normalizer,
+        return_scaler=return_scaler,
+        terminal_penalty=task.terminal_penalty,
+        reward_shift=config.reward_shift,  # type: ignore[arg-type]
+        rest_dims=task.velocity_dims if config.data.maze_paths == "goal" else (),
     )
 
 
