@@ -155,6 +155,13 @@ def _maze_arrays(n: int, obs_dim: int = 4) -> dict[str, np.ndarray]:
     }
 
 
+def test_position_weight_on_a_task_without_positions_is_refused(tmp_path: Path, capsys):
+    run = ["--run-dir", str(tmp_path / "run"), "--objective.position-weight", "4"]
+    err = one_line_error(["train", "hopper-medium", *run], capsys)
+    assert "hopper-medium has no position dims" in err
+    assert not (tmp_path / "run").exists()
+
+
 def test_a_file_of_another_shape_or_task_is_refused_before_training(tmp_path: Path, capsys):
     maze_file = write_d4rl(tmp_path / "maze.hdf5", _maze_arrays(500))
     run = ["--run-dir", str(tmp_path / "run"), "--steps", "10"]

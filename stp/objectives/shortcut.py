@@ -38,6 +38,9 @@ class ShortcutObjectiveConfig:
     min_step: float = 1.0 / 128  # smallest half step d (the thirds family reaches min_step/3)
     target_clip: float = 4.0  # bootstrap targets are clipped to [-clip, clip]
     ema_targets: bool = True  # bootstrap targets from the EMA network (True) or the online one
+    # Weight of x, y (a maze state's first two dims) in the loss against 1 for every other
+    # dim, the mean weight kept at 1; 1 is the paper's plain MSE. Mazes only.
+    position_weight: float = 1.0
 
 
 @dataclass
@@ -115,11 +118,29 @@ def shortcut_targets(
     return ShortcutTargets(x_t=x_t, t=t, d=d, target=target, bootstrap=bootstrap)
 
 
+def state_weights(obs_dim: int, position_weight: float) -> torch.Tensor | None:
+    """Per-dimension loss weights (mean 1) with x, y weighted `position_weight` : 1."""
+    if position_weight == 1.0:
+        return None
+    weights = torch.ones(obs_dim)
+    weights[:2] = position_weight
+    return weights * (obs_dim / weights.sum())
+
+
 def shortcut_loss(
-    prediction: torch.Tensor, targets: ShortcutTargets, lambda_sc: float
+    prediction: torch.Tensor,
+    targets: ShortcutTargets,
+    lambda_sc: float,
+    weights: torch.Tensor | None = None,
 ) -> tuple[torch.Tensor, dict[str, float]]:
-    """L_FM + lambda_SC * L_SC over planned tokens 1..H-1; also the two terms for logging."""
-    error = ((prediction - targets.target)[:, 1:] ** 2).mean(dim=(1, 2))  # (B,)
+    """L_FM + lambda_SC * L_SC over planned tokens 1..H-1; also the two terms for logging.
+
+    `weights` (obs_dim,), from `state_weights`, weighs each state dimension's error.
+    """
+    squared = (prediction - targets.target)[:, 1:] ** 2
+    if weights is not None:
+        squared = squared * weights
+    error = squared.mean(dim=(1, 2))  # (B,)
     boot = targets.bootstrap
     fm = error[~boot].mean()
     sc = error[boot].mean() if boot.any() else error.new_zeros(())

@@ -102,6 +102,11 @@ def resolve_config(config: TrainConfig) -> TrainConfig:
     The only place these defaults are resolved; everything downstream reads the result.
     """
     task = get_task(config.task)
+    if config.objective.position_weight != 1.0 and not task.relative_xy:
+        raise ValueError(
+            f"--objective.position-weight weighs a maze state's x, y; {task.name} has no "
+            "position dims (leave it at 1)"
+        )
     discount, reward_shift = task.discount, task.reward_shift
     if task.domain == "maze2d" and config.data.maze_paths == "arrivals":
         discount, reward_shift = 0.99, 0.0  # the sparse-reward target of those episodes

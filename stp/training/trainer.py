@@ -38,7 +38,7 @@ from stp.device import check_bf16
 from stp.models.networks import STPNetworks
 from stp.objectives.critic import critic_loss
 from stp.objectives.inverse_dynamics import inverse_dynamics_loss
-from stp.objectives.shortcut import shortcut_loss, shortcut_targets
+from stp.objectives.shortcut import shortcut_loss, shortcut_targets, state_weights
 from stp.tasks import TaskSpec, get_task
 from stp.training.checkpoint import (
     CheckpointError,
@@ -81,6 +81,7 @@ class TrainingState:
     step: int  # gradient steps taken
     replicas: Replicas  # the networks as a step calls them: DDP replicas, bf16 autocast
     ranks: Ranks  # this process's place in a data-parallel run (one rank without torchrun)
+    state_weights: torch.Tensor | None = None  # shortcut loss weight per state dim (None: 1)
 
 
 def train(
@@ -325,7 +326,10 @@ def build(
         optimizer.load_state_dict(payload["optimizer"])  # moves its state to the device
         restore_generator(generator, payload, config.seed, ranks.rank)
     replicas = Replicas.of(networks, ranks.device, ranks.parallel, bf16)
-    return TrainingState(networks, optimizer, generator, step, replicas, ranks)
+    weights = state_weights(dataset.obs_dim, config.objective.position_weight)
+    if weights is not None:
+        weights = weights.to(ranks.device)
+    return TrainingState(networks, optimizer, generator, step, replicas, ranks, weights)
 
 
 def restore_generator(
@@ -382,7 +386,9 @@ def train_step(state: TrainingState, batch: WindowBatch, config: TrainConfig) ->
     teacher = replicas.ema_teacher if objective.ema_targets else replicas.online_teacher
     targets = shortcut_targets(batch.windows, condition, teacher, objective, state.generator)
     prediction = replicas.shortcut_model(targets.x_t, targets.t, targets.d, condition)
-    loss_shortcut, terms = shortcut_loss(prediction, targets, objective.lambda_sc)
+    loss_shortcut, terms = shortcut_loss(
+        prediction, targets, objective.lambda_sc, state.state_weights
+    )
     loss_critic = critic_loss(replicas.critic, batch.windows, batch.returns)
     loss_id = inverse_dynamics_loss(
         replicas.inverse_dynamics, batch.id_states, batch.id_next_states, batch.id_actions

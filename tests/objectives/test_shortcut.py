@@ -10,6 +10,7 @@ from stp.objectives.shortcut import (
     sample_half_steps,
     shortcut_loss,
     shortcut_targets,
+    state_weights,
 )
 from stp.planning.sampler import sample_plans
 
@@ -128,6 +129,24 @@ def test_loss_ignores_token_zero_and_combines_terms():
     torch.testing.assert_close(loss, fm + lam * sc)
     assert logs["loss_fm"] == pytest.approx(float(fm))
     assert logs["loss_sc"] == pytest.approx(float(sc))
+
+
+def test_position_weight_scales_the_xy_error_and_keeps_the_mean_weight():
+    assert state_weights(D, 1.0) is None  # the paper's plain MSE: no weights at all
+    weights = state_weights(D, 4.0)
+    assert weights is not None
+    torch.testing.assert_close(weights.mean(), torch.tensor(1.0))
+    torch.testing.assert_close(weights[0] / weights[2], torch.tensor(4.0))
+    x_1, state = make_batch()
+    config = ShortcutObjectiveConfig(lambda_sc=1.0, bootstrap_fraction=0.25)
+    out = shortcut_targets(x_1, state, toy_fn, config, torch.Generator().manual_seed(1))
+    # An error in x alone costs 4x what the same error in the third dim does.
+    off_x, off_z = out.target.clone(), out.target.clone()
+    off_x[:, 1:, 0] += 1.0
+    off_z[:, 1:, 2] += 1.0
+    loss_x = shortcut_loss(off_x, out, 1.0, weights)[0]
+    loss_z = shortcut_loss(off_z, out, 1.0, weights)[0]
+    torch.testing.assert_close(loss_x, 4.0 * loss_z)
 
 
 # --- one-step generation on a toy 2-D distribution --------------------------------------

@@ -238,3 +238,22 @@ def test_fused_adamw_step_matches_the_plain_one(tiny_config: TrainConfig):
         fast.networks.state_dict()["critic.net.0.weight"],
         build(config, task, dataset, None, ranks).networks.state_dict()["critic.net.0.weight"],
     )  # the steps moved the weights
+
+
+def test_position_weight_trains_a_different_planner_and_is_saved(tiny_config: TrainConfig):
+    plain = load_run(train(tiny_config, progress=False))
+    objective = dataclasses.replace(tiny_config.objective, position_weight=4.0)
+    weighted_config = dataclasses.replace(
+        tiny_config, objective=objective, run_dir=tiny_config.run_dir.parent / "weighted"
+    )
+    weighted_dir = train(weighted_config, progress=False)
+    assert read_config(weighted_dir).objective.position_weight == 4.0
+    weighted = load_run(weighted_dir)
+    # Same seed and batches: only the loss weights differ, so the planners differ and the
+    # critic and inverse dynamics (separate losses) do not.
+    planner = [p for n, p in plain.networks.named_parameters() if n.startswith("shortcut_model")]
+    other = [p for n, p in weighted.networks.named_parameters() if n.startswith("shortcut_model")]
+    assert not all(torch.equal(a, b) for a, b in zip(planner, other, strict=True))
+    for (name, a), b in zip(plain.networks.critic.named_parameters(),
+                            weighted.networks.critic.parameters(), strict=True):  # fmt: skip
+        torch.testing.assert_close(a, b, msg=name)
