@@ -1,13 +1,15 @@
 """Maze2D and AntMaze over training seeds: STP's defaults and its ablations.
 
 For every task x training seed, STP is trained once with the task's defaults (cached under
---root as `<task>-seed<S>`; `--arrivals` also trains the earlier pipeline, the controller's
-arrival-to-arrival episodes and sparse critic target, as `<task>-arrivals-seed<S>`), then
-each planner variant is evaluated on episode seeds --episode-seed .. + episodes - 1
-(cached in the run's eval/ folder). The variant `iql` is d3rlpy's IQL (IQL's D4RL
-settings; AntMaze: reward - 1, expectile 0.9, temperature 10), trained for
---baseline-steps on the same file with the same training seed and rolled out on the
-same episode seeds by the same loop (needs `bash benchmarks/setup_d3rlpy.sh`). A
+--root as `<task>-seed<S>`); a variant that trains differently gets its own run,
+`<task>-<name>-seed<S>` (`stp-arrivals`: the earlier pipeline, the controller's
+arrival-to-arrival episodes and sparse critic target; `stp-position-weight-10`: x, y
+weighted 10 : 1 in the shortcut loss). Then each planner variant is evaluated on episode
+seeds --episode-seed .. + episodes - 1 (cached in the run's eval/ folder). The variant
+`iql` is d3rlpy's IQL (IQL's D4RL settings; AntMaze: reward - 1, expectile 0.9,
+temperature 10), trained for --baseline-steps on the same file with the same training
+seed and rolled out on the same episode seeds by the same loop (needs `bash
+benchmarks/setup_d3rlpy.sh`). A
 variant's score is the mean over training seeds of each seed's mean episode score, +- the
 standard error over seeds, for the D4RL plain sum ("d4rl") and, for Maze2D, the
 after-first-arrival score ("sticky", see stp/evaluation/scores.py; AntMaze episodes end
@@ -60,7 +62,7 @@ def results_path(task: str) -> Path:
     return RESULTS / f"{get_task(task).domain}.json"
 
 
-# Planner variants by record name; "arrivals" variants use the earlier pipeline's run.
+# Planner variants by record name; those in TRAININGS play their own run's planner.
 VARIANTS: dict[str, PlannerConfig] = {
     "stp": PlannerConfig(),
     "stp-no-warm-start": PlannerConfig(warm_start=False),
@@ -72,6 +74,14 @@ VARIANTS: dict[str, PlannerConfig] = {
     "stp-k1-no-warm-start": PlannerConfig(sampling_steps=1, warm_start=False),
     "stp-k2-no-warm-start": PlannerConfig(sampling_steps=2, warm_start=False),
     "stp-arrivals": PlannerConfig(),
+    "stp-position-weight-10": PlannerConfig(),
+    "stp-position-weight-30": PlannerConfig(),
+}
+# Variants trained with other settings: (run-name part, how their config differs).
+TRAININGS: dict[str, tuple[str, dict[str, Any]]] = {
+    "stp-arrivals": ("arrivals", {"data": {"maze_paths": "arrivals"}}),
+    "stp-position-weight-10": ("xy10", {"objective": {"position_weight": 10.0}}),
+    "stp-position-weight-30": ("xy30", {"objective": {"position_weight": 30.0}}),
 }
 BASELINES = ("iql",)  # d3rlpy baselines, trained on the same files (benchmarks/_d3rlpy.py)
 
@@ -81,23 +91,27 @@ def train_config(
     seed: int,
     steps: int | None,
     root: Path,
-    arrivals: bool,
+    variant: str = "stp",
     base: TrainConfig | None = None,
 ) -> TrainConfig:
-    """The resolved config of one run, `<root>/<task>[-arrivals]-seed<S>`.
+    """The resolved config of one run, `<root>/<task>[-<name>]-seed<S>` (see TRAININGS).
 
     `base` holds every other setting (the defaults when None; a test's tiny data and sizes).
     """
     base = base or TrainConfig()
-    name = f"{task}-arrivals-seed{seed}" if arrivals else f"{task}-seed{seed}"
+    name, changes = TRAININGS.get(variant, ("", {}))
+    parts = {
+        section: dataclasses.replace(getattr(base, section), **changes.get(section, {}))
+        for section in ("data", "objective")
+    }
     return resolve_config(
         dataclasses.replace(
             base,
             task=task,
             steps=steps,
             seed=seed,
-            run_dir=root / name,
-            data=dataclasses.replace(base.data, maze_paths="arrivals" if arrivals else "goal"),
+            run_dir=root / "-".join(filter(None, (task, name, f"seed{seed}"))),
+            **parts,
         )
     )
 
@@ -149,7 +163,7 @@ class Sweep:
     steps: int | None  # training steps (None: the task's)
     episodes: int
     episode_seed: int  # first episode seed
-    root: Path | None  # run directories: <root>/<task>[-arrivals]-seed<S>; runs/<domain>
+    root: Path | None  # run directories: <root>/<task>[-<name>]-seed<S>; runs/<domain>
     baseline_steps: int = 20_000  # gradient steps of the d3rlpy baselines
 
 
@@ -170,16 +184,19 @@ def run_sweep(
 
     planners = [v for v in sweep.variants if v not in BASELINES]
 
+    def training(variant: str) -> str:
+        return variant if variant in TRAININGS else "stp"
+
     configs = {
-        (task, seed, arrivals): train_config(task, seed, sweep.steps, root(task), arrivals, base)
+        (task, seed, trained): train_config(task, seed, sweep.steps, root(task), trained, base)
         for task in sweep.tasks
-        for arrivals in sorted({v == "stp-arrivals" for v in planners})
+        for trained in sorted({training(v) for v in planners})
         for seed in sweep.seeds
     }
     data = {
         task: jobs.submit(
             prepared_data,
-            train_config(task, sweep.seeds[0], sweep.steps, root(task), False, base),
+            train_config(task, sweep.seeds[0], sweep.steps, root(task), base=base),
             needs=Needs(cpus=1),
         )
         for task in sweep.tasks
@@ -210,7 +227,7 @@ def run_sweep(
             evaluations[(task, variant)] = [
                 jobs.submit(
                     evaluated,
-                    runs[(task, seed, variant == "stp-arrivals")],
+                    runs[(task, seed, training(variant))],
                     dataclasses.replace(VARIANTS[variant]),
                     sweep.episodes,
                     sweep.episode_seed,

@@ -96,3 +96,17 @@ def test_the_iql_variant_gives_records_beside_stp_s_from_its_cached_evaluations(
     assert records[0]["preset"] == "d3rlpy" and records[0]["train_steps"] == 300
     assert records[0]["episode_seeds"] == "1000..1001"
     assert not any(p.name.startswith("maze2d-umaze-seed") for p in tmp_path.iterdir())
+
+
+def test_variants_that_train_differently_get_their_own_run(tmp_path: Path):
+    plain = maze2d.train_config("maze2d-umaze", 1, 100, tmp_path)
+    weighted = maze2d.train_config("maze2d-umaze", 1, 100, tmp_path, "stp-position-weight-10")
+    arrivals = maze2d.train_config("maze2d-umaze", 1, 100, tmp_path, "stp-arrivals")
+    assert plain.run_dir == tmp_path / "maze2d-umaze-seed1"
+    assert weighted.run_dir == tmp_path / "maze2d-umaze-xy10-seed1"
+    assert arrivals.run_dir == tmp_path / "maze2d-umaze-arrivals-seed1"
+    assert (plain.objective.position_weight, weighted.objective.position_weight) == (1.0, 10.0)
+    assert weighted.data == plain.data and arrivals.objective == plain.objective
+    assert (plain.data.maze_paths, arrivals.data.maze_paths) == ("goal", "arrivals")
+    # A planner-only variant plays the default run.
+    assert maze2d.train_config("maze2d-umaze", 1, 100, tmp_path, "stp-k1") == plain
