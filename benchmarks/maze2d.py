@@ -7,15 +7,14 @@ arrival-to-arrival episodes and sparse critic target; `stp-position-weight-10`: 
 weighted 10 : 1 in the shortcut loss). Then each planner variant is evaluated on episode
 seeds --episode-seed .. + episodes - 1 (cached in the run's eval/ folder). The variant
 `iql` is d3rlpy's IQL (IQL's D4RL settings; AntMaze: reward - 1, expectile 0.9,
-temperature 10), trained for --baseline-steps on the same file with the same training
-seed and rolled out on the same episode seeds by the same loop (needs `bash
-benchmarks/setup_d3rlpy.sh`). A
-variant's score is the mean over training seeds of each seed's mean episode score, +- the
-standard error over seeds, for the D4RL plain sum ("d4rl") and, for Maze2D, the
-after-first-arrival score ("sticky", see stp/evaluation/scores.py; AntMaze episodes end
-on arrival, so its one protocol is D4RL's). Records are merged into
-benchmarks/results/<domain>.json (maze2d.json, antmaze.json), one per (task, variant,
-protocol, episode seeds, training steps), replacing older ones.
+temperature 10), trained for --baseline-steps on the same file with the same training seed
+and rolled out on the same episode seeds by the same loop (needs `bash
+benchmarks/setup_d3rlpy.sh`). A variant's score is the mean over training seeds of each
+seed's mean episode score, +- the standard error over seeds, for the D4RL plain sum
+("d4rl") and, for Maze2D, the after-first-arrival score ("sticky", see
+stp/evaluation/scores.py; AntMaze episodes end on arrival, so its one protocol is D4RL's).
+Records are merged into benchmarks/results/<domain>.json (maze2d.json, antmaze.json), one
+per (task, variant, protocol, episode seeds, training steps), replacing older ones.
 
     python benchmarks/maze2d.py --tasks maze2d-medium --seeds 0 1 2 --episodes 50 \\
         --variants stp stp-no-warm-start stp-no-psi stp-k1-no-warm-start
