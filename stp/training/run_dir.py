@@ -66,6 +66,11 @@ def read_config(run_dir: Path) -> TrainConfig:
         ) from None
 
 
+def changed_keys(saved: dict, wanted: dict, ignored: tuple[str, ...]) -> list[str]:
+    """The top-level config keys (sections) on which two config dicts disagree."""
+    return sorted(k for k in wanted if k not in ignored and saved.get(k) != wanted[k])
+
+
 def resumes(config: TrainConfig) -> bool:
     """Whether `config`'s run directory holds this very run (resume) or nothing (start).
 
@@ -78,7 +83,7 @@ def resumes(config: TrainConfig) -> bool:
         return False
     saved = config_to_dict(read_config(paths.root))
     wanted = config_to_dict(config)
-    changed = sorted(k for k in wanted if k != "run_dir" and saved.get(k) != wanted[k])
+    changed = changed_keys(saved, wanted, ignored=("run_dir",))
     if changed:
         raise FileExistsError(
             f"{paths.root} holds a run with other settings ({', '.join(changed)}); "
@@ -160,9 +165,7 @@ def check_config_matches(paths: RunPaths, config: TrainConfig, payload: dict) ->
     with contextlib.suppress(TypeError, KeyError):
         saved = config_to_dict(config_from_dict(saved))
     wanted = config_to_dict(config)
-    changed = sorted(
-        k for k in wanted if k not in ("run_dir", "steps") and saved.get(k) != wanted[k]
-    )
+    changed = changed_keys(saved, wanted, ignored=("run_dir", "steps"))
     if changed:
         raise CheckpointError(
             f"{paths.config} disagrees with {paths.last} on {', '.join(changed)}; restore "
