@@ -1,0 +1,241 @@
+"""Can a run's inverse dynamics steer the ant? h(s_k, s_{k+M}) in closed loop on data states.
+
+AntMaze only. Starts the environment in states taken from the run's training data (where
+the data's ant covers at least `--min-move` in `--follow` steps: standing still says
+nothing about steering) and, for `--follow` steps, acts with a_t = h(s_t, s_{k0+t+M}),
+s_{k0+t+M} being the data's state M steps ahead of where the data was at time t: the
+best subgoals a plan could give. Reports how far each way of acting ends from where the
+data went, beside three yardsticks: standing still (zero actions), replaying the data's
+own actions (what the simulator's chaos allows), and with `--behaviour` the SAC ant that
+collected the data, walking towards the same subgoals' x, y. Also the models' open-loop
+mean squared error on training tuples (the data's action noise is N(0, 0.2^2)).
+
+`--train-steps S` also trains a fresh inverse dynamics model for S steps (`--batch-size`,
+`--lr`, `--hidden`, `--layers`; `--target xy` gives it the subgoal's x, y only) on the
+same tuples; `--save-into DIR` then writes a copy of the run with that model in place,
+so the planner can be evaluated with it (`stp evaluate DIR`).
+
+    python benchmarks/inverse_dynamics.py runs/antmaze-24k/antmaze-medium-play-seed0 \
+        --behaviour --train-steps 20000 --batch-size 256 --lr 1e-3
+"""
+
+from __future__ import annotations
+
+import argparse
+import json
+import shutil
+import time
+from collections.abc import Callable
+from pathlib import Path
+
+import numpy as np
+import torch
+from torch import nn
+
+from stp.data.episodes import Episodes
+from stp.data.generate.ant_policy import ant_policy_path, load_ant_policy
+from stp.data.paths import resolve_data_dir
+from stp.envs.ant_direction import direction_frame
+from stp.envs.antmaze import make_antmaze_env
+from stp.models.inverse_dynamics import InverseDynamics
+from stp.objectives.inverse_dynamics import inverse_dynamics_loss
+from stp.training.checkpoint import load_checkpoint, save_checkpoint
+from stp.training.run_dir import RunPaths, TrainedRun, load_run, read_config
+from stp.training.trainer import training_episodes, training_windows
+
+# (raw state (D,), raw subgoal (D,), data index of the step) -> action
+Policy = Callable[[np.ndarray, np.ndarray, int], np.ndarray]
+
+
+def follow_data(
+    policies: dict[str, Policy],
+    episodes: Episodes,
+    starts: np.ndarray,
+    stride: int,
+    follow: int,
+    maze: str,
+) -> dict[str, float]:
+    """Mean x, y distance from the data's position after `follow` steps, per policy."""
+    env = make_antmaze_env(maze, follow + 1, terminate_on_success=False)
+    low, high = env.action_space.low, env.action_space.high
+    data = episodes.observations.astype(np.float64)
+    errors: dict[str, list[float]] = {name: [] for name in policies}
+    for i, k0 in enumerate(starts):
+        for name, policy in policies.items():
+            env.reset(seed=int(i))
+            obs = data[k0]
+            env.unwrapped.ant_env.set_state(obs[:15], obs[15:29])  # qpos, qvel
+            for t in range(follow):
+                action = policy(obs, data[k0 + t + stride], int(k0 + t))
+                obs, *_ = env.step(np.clip(action, low, high))
+            errors[name].append(float(np.linalg.norm(obs[:2] - data[k0 + follow, :2])))
+    env.close()
+    return {name: float(np.mean(e)) for name, e in errors.items()}
+
+
+def xy_only(states: torch.Tensor, targets: torch.Tensor) -> torch.Tensor:
+    """The subgoal with every dim but x, y set to the current state's."""
+    return torch.cat([targets[..., :2], states[..., 2:]], dim=-1)
+
+
+def model_policy(model: nn.Module, run: TrainedRun, target: str) -> Policy:
+    def act(state: np.ndarray, subgoal: np.ndarray, _: int) -> np.ndarray:
+        s = run.normalizer.normalize(torch.as_tensor(state[None], dtype=torch.float32))
+        g = run.normalizer.normalize(torch.as_tensor(subgoal[None], dtype=torch.float32))
+        if target == "xy":
+            g = xy_only(s, g)
+        with torch.inference_mode():
+            return model(s, g)[0].numpy().astype(np.float64)
+
+    return act
+
+
+def behaviour_policy(ant_seed: int) -> Policy:
+    """The collecting SAC ant, commanded towards the subgoal's x, y."""
+    ant = load_ant_policy(ant_policy_path(ant_seed, resolve_data_dir(None)))
+
+    def act(state: np.ndarray, subgoal: np.ndarray, _: int) -> np.ndarray:
+        offset = subgoal[:2] - state[:2]
+        direction = offset / max(float(np.linalg.norm(offset)), 1e-6)
+        action, _ = ant.predict(direction_frame(state[2:], direction), deterministic=True)
+        return np.asarray(action, dtype=np.float64)
+
+    return act
+
+
+def open_loop_mse(
+    model: nn.Module, dataset, generator: torch.Generator, target: str, n: int = 8192
+) -> float:
+    batch = dataset.sample(n, generator)
+    goal = batch.id_next_states
+    if target == "xy":
+        goal = xy_only(batch.id_states, goal)
+    with torch.inference_mode():
+        return float(inverse_dynamics_loss(model, batch.id_states, goal, batch.id_actions))
+
+
+def train_fresh(args, run: TrainedRun, dataset, generator: torch.Generator) -> InverseDynamics:
+    model = InverseDynamics(
+        dataset.obs_dim, dataset.action_dim, args.hidden, args.layers, run.task.relative_xy
+    )
+    optimizer = torch.optim.AdamW(model.parameters(), lr=args.lr)
+    began = time.perf_counter()
+    for step in range(1, args.train_steps + 1):
+        batch = dataset.sample(args.batch_size, generator)
+        goal = batch.id_next_states
+        if args.target == "xy":
+            goal = xy_only(batch.id_states, goal)
+        loss = inverse_dynamics_loss(model, batch.id_states, goal, batch.id_actions)
+        optimizer.zero_grad(set_to_none=True)
+        loss.backward()
+        optimizer.step()
+        if step % max(1, args.train_steps // 10) == 0:
+            seconds = time.perf_counter() - began
+            print(f"  step {step}: loss {loss.item():.4f} ({seconds:.0f} s)", flush=True)
+    return model.eval()
+
+
+def save_into(run_dir: Path, target: Path, model: InverseDynamics) -> None:
+    """A copy of the run (config and last checkpoint) whose inverse dynamics is `model`."""
+    source, out = RunPaths(run_dir), RunPaths(target)
+    out.root.mkdir(parents=True, exist_ok=True)
+    shutil.copy(source.config, out.config)
+    payload = load_checkpoint(source.last)
+    weights = payload["networks"]
+    for name, value in model.state_dict().items():
+        key = f"inverse_dynamics.{name}"
+        if weights[key].shape != value.shape:
+            raise SystemExit(
+                f"{key}: the run's is {tuple(weights[key].shape)}, the fresh model's "
+                f"{tuple(value.shape)}; give --hidden and --layers of the run's model"
+            )
+        weights[key] = value.clone()
+    save_checkpoint(out.last, payload)
+
+
+def moving_starts(
+    episodes: Episodes, follow: int, stride: int, min_move: float, count: int, seed: int
+) -> np.ndarray:
+    """`count` data steps from which the data's ant covers `min_move` in `follow` steps."""
+    ends = episodes.starts + episodes.lengths - (follow + stride + 1)
+    steps = np.concatenate(
+        [np.arange(s, e) for s, e in zip(episodes.starts, ends, strict=True) if e > s]
+    )
+    xy = episodes.observations[:, :2]
+    moving = steps[np.linalg.norm(xy[steps + follow] - xy[steps], axis=-1) >= min_move]
+    return np.random.default_rng(seed).choice(moving, count, replace=False)
+
+
+def main() -> None:
+    parser = argparse.ArgumentParser(
+        description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter
+    )
+    parser.add_argument("run_dir", type=Path)
+    parser.add_argument("--starts", type=int, default=30, help="data states to start from")
+    parser.add_argument("--follow", type=int, default=50, help="steps to follow the data")
+    parser.add_argument("--min-move", type=float, default=1.0, help="x, y the data covers")
+    parser.add_argument("--seed", type=int, default=0)
+    parser.add_argument("--behaviour", action="store_true", help="add the collecting SAC ant")
+    parser.add_argument("--ant-seed", type=int, default=0, help="the SAC ant's training seed")
+    parser.add_argument("--train-steps", type=int, default=0)
+    parser.add_argument("--batch-size", type=int, default=256)
+    parser.add_argument("--lr", type=float, default=1e-3)
+    parser.add_argument("--hidden", type=int, default=256)
+    parser.add_argument("--layers", type=int, default=3)
+    parser.add_argument(
+        "--target", choices=["state", "xy"], default="state", help="the fresh model's subgoal"
+    )
+    parser.add_argument("--save-into", type=Path, default=None)
+    args = parser.parse_args()
+
+    run, config = load_run(args.run_dir), read_config(args.run_dir)
+    task = run.task
+    if task.domain != "antmaze":
+        raise SystemExit(f"{task.name}: this benchmark steers the ant; give an AntMaze run")
+    if args.save_into is not None and not args.train_steps:
+        raise SystemExit("--save-into writes a freshly trained model: give --train-steps too")
+    episodes = training_episodes(task, config.data)
+    dataset = training_windows(task, config, episodes, normalizer=run.normalizer)
+    generator = torch.Generator().manual_seed(args.seed)
+    starts = moving_starts(episodes, args.follow, run.stride, args.min_move, args.starts, args.seed)
+
+    models: dict[str, tuple[nn.Module, str]] = {
+        f"run's inverse dynamics (step {run.step})": (run.networks.inverse_dynamics, "state")
+    }
+    fresh = None
+    if args.train_steps:
+        print(f"training a fresh inverse dynamics model, {args.train_steps} steps", flush=True)
+        fresh = train_fresh(args, run, dataset, generator)
+        name = f"fresh ({args.train_steps} x {args.batch_size}, lr {args.lr}, {args.target})"
+        models[name] = (fresh, args.target)
+    actions = episodes.actions.astype(np.float64)
+    policies: dict[str, Policy] = {
+        "zero actions": lambda s, g, k: np.zeros(actions.shape[1]),
+        "data's own actions": lambda s, g, k: actions[k],
+    }
+    if args.behaviour:
+        policies["behaviour ant"] = behaviour_policy(args.ant_seed)
+    policies.update({name: model_policy(m, run, target) for name, (m, target) in models.items()})
+    began = time.perf_counter()
+    errors = follow_data(policies, episodes, starts, run.stride, args.follow, task.maze or "")
+    xy = episodes.observations[:, :2]
+    report = {
+        "run": str(args.run_dir),
+        "follow": args.follow,
+        "starts": args.starts,
+        "data_move": float(np.linalg.norm(xy[starts + args.follow] - xy[starts], axis=-1).mean()),
+        "xy_error_after_follow": errors,
+        "open_loop_mse": {
+            name: open_loop_mse(m, dataset, generator, target)
+            for name, (m, target) in models.items()
+        },
+        "seconds": round(time.perf_counter() - began, 1),
+    }
+    if fresh is not None and args.save_into is not None:
+        save_into(args.run_dir, args.save_into, fresh)
+        report["saved_into"] = str(args.save_into)
+    print(json.dumps(report, indent=2))
+
+
+if __name__ == "__main__":
+    main()
