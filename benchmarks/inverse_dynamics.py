@@ -34,8 +34,8 @@ from torch import nn
 
 from stp.data.episodes import Episodes
 from stp.data.generate.ant_policy import ant_policy_path, load_ant_policy
+from stp.data.generate.antmaze import actions_towards
 from stp.data.paths import resolve_data_dir
-from stp.envs.ant_direction import direction_frame
 from stp.envs.antmaze import make_antmaze_env
 from stp.models.inverse_dynamics import InverseDynamics
 from stp.objectives.inverse_dynamics import inverse_dynamics_loss
@@ -73,17 +73,19 @@ def follow_data(
     return {name: float(np.mean(e)) for name, e in errors.items()}
 
 
-def xy_only(states: torch.Tensor, targets: torch.Tensor) -> torch.Tensor:
-    """The subgoal with every dim but x, y set to the current state's."""
-    return torch.cat([targets[..., :2], states[..., 2:]], dim=-1)
+def model_subgoal(states: torch.Tensor, targets: torch.Tensor, target: str) -> torch.Tensor:
+    """What a model is given as s_{k+M}: the whole subgoal ("state") or, for "xy", the
+    subgoal with every dim but x, y set to the current state's."""
+    if target == "xy":
+        return torch.cat([targets[..., :2], states[..., 2:]], dim=-1)
+    return targets
 
 
 def model_policy(model: nn.Module, run: TrainedRun, target: str) -> Policy:
     def act(state: np.ndarray, subgoal: np.ndarray, _: int) -> np.ndarray:
         s = run.normalizer.normalize(torch.as_tensor(state[None], dtype=torch.float32))
         g = run.normalizer.normalize(torch.as_tensor(subgoal[None], dtype=torch.float32))
-        if target == "xy":
-            g = xy_only(s, g)
+        g = model_subgoal(s, g, target)
         with torch.inference_mode():
             return model(s, g)[0].numpy().astype(np.float64)
 
@@ -95,10 +97,7 @@ def behaviour_policy(ant_seed: int) -> Policy:
     ant = load_ant_policy(ant_policy_path(ant_seed, resolve_data_dir(None)))
 
     def act(state: np.ndarray, subgoal: np.ndarray, _: int) -> np.ndarray:
-        offset = subgoal[:2] - state[:2]
-        direction = offset / max(float(np.linalg.norm(offset)), 1e-6)
-        action, _ = ant.predict(direction_frame(state[2:], direction), deterministic=True)
-        return np.asarray(action, dtype=np.float64)
+        return actions_towards(ant, state[None], subgoal[None, :2])[0]
 
     return act
 
@@ -107,9 +106,7 @@ def open_loop_mse(
     model: nn.Module, dataset, generator: torch.Generator, target: str, n: int = 8192
 ) -> float:
     batch = dataset.sample(n, generator)
-    goal = batch.id_next_states
-    if target == "xy":
-        goal = xy_only(batch.id_states, goal)
+    goal = model_subgoal(batch.id_states, batch.id_next_states, target)
     with torch.inference_mode():
         return float(inverse_dynamics_loss(model, batch.id_states, goal, batch.id_actions))
 
@@ -122,9 +119,7 @@ def train_fresh(args, run: TrainedRun, dataset, generator: torch.Generator) -> I
     began = time.perf_counter()
     for step in range(1, args.train_steps + 1):
         batch = dataset.sample(args.batch_size, generator)
-        goal = batch.id_next_states
-        if args.target == "xy":
-            goal = xy_only(batch.id_states, goal)
+        goal = model_subgoal(batch.id_states, batch.id_next_states, args.target)
         loss = inverse_dynamics_loss(model, batch.id_states, goal, batch.id_actions)
         optimizer.zero_grad(set_to_none=True)
         loss.backward()

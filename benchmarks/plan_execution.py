@@ -27,8 +27,8 @@ from pathlib import Path
 import numpy as np
 
 from stp.data.generate.ant_policy import ant_policy_path, load_ant_policy
+from stp.data.generate.antmaze import actions_towards
 from stp.data.paths import resolve_data_dir
-from stp.envs.ant_direction import direction_frame
 from stp.envs.rollout import rollout
 from stp.planning.planner import PlannerConfig, PlanStep, STPPlanner
 from stp.training.run_dir import load_run
@@ -43,13 +43,9 @@ class BehaviourExecutor:
     def act(self, observations: np.ndarray, rows: np.ndarray | None = None) -> PlanStep:
         step = self.planner.act(observations, rows)
         plans, chosen = step.candidates, step.best
-        target = plans[np.arange(len(observations)), chosen, self.token, :2]
-        offset = target - observations[:, :2]
-        direction = offset / np.maximum(np.linalg.norm(offset, axis=-1, keepdims=True), 1e-6)
-        actions, _ = self.ant.predict(
-            direction_frame(observations[:, 2:], direction), deterministic=True
-        )
-        return dataclasses.replace(step, actions=np.asarray(actions, dtype=np.float64))
+        targets = plans[np.arange(len(observations)), chosen, self.token, :2]
+        actions = actions_towards(self.ant, observations, targets)
+        return dataclasses.replace(step, actions=actions)
 
 
 def main() -> None:

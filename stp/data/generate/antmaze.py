@@ -80,12 +80,22 @@ def noisy_actions(
 ) -> np.ndarray:
     """The ant's mean action towards each environment's next waypoint, plus N(0, noise^2)
     noise, clipped to the action box."""
+    waypoints = np.stack(
+        [nav.waypoint(obs[i, :2], goal_cells[i], envs[i].goal) for i, nav in enumerate(navigators)]
+    )
+    mean = actions_towards(policy, obs, waypoints)
+    return np.clip(mean + rng.normal(0.0, noise, mean.shape), -1.0, 1.0)
+
+
+def actions_towards(policy: SAC, obs: np.ndarray, targets: np.ndarray) -> np.ndarray:
+    """(N, 29) D4RL-layout states, (N, 2) x, y targets -> the ant's (N, 8) mean actions,
+    each commanded along the unit direction from its x, y to its target."""
     directions = np.empty((len(obs), 2))
-    for i, navigator in enumerate(navigators):
-        offset = navigator.waypoint(obs[i, :2], goal_cells[i], envs[i].goal) - obs[i, :2]
+    for i in range(len(obs)):
+        offset = targets[i] - obs[i, :2]
         directions[i] = offset / max(float(np.linalg.norm(offset)), 1e-6)
     mean, _ = policy.predict(direction_frame(obs[:, 2:], directions), deterministic=True)
-    return np.clip(mean + rng.normal(0.0, noise, mean.shape), -1.0, 1.0)
+    return np.asarray(mean, dtype=np.float64)
 
 
 def goal_cells(maze: str, kind: str) -> list[tuple[int, int]]:
