@@ -189,8 +189,10 @@ def main() -> None:
         raise SystemExit(f"{task.name}: this benchmark steers the ant; give an AntMaze run")
     if args.save_into is not None and not args.train_steps:
         raise SystemExit("--save-into writes a freshly trained model: give --train-steps too")
-    episodes = training_episodes(task, config.data)
-    dataset = training_windows(task, config, episodes, normalizer=run.normalizer)
+    plan_episodes, episodes = training_episodes(task, config.data)  # h learns from `episodes`
+    dataset = training_windows(
+        task, config, plan_episodes, normalizer=run.normalizer, id_episodes=episodes
+    )
     generator = torch.Generator().manual_seed(args.seed)
     starts = moving_starts(episodes, args.follow, run.stride, args.min_move, args.starts, args.seed)
 

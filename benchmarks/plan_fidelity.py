@@ -33,8 +33,10 @@ def main() -> None:
     args = parser.parse_args()
     run, config = load_run(args.run_dir), read_config(args.run_dir)
     task = run.task
-    episodes = training_episodes(task, config.data)
-    dataset = training_windows(task, config, episodes, normalizer=run.normalizer)
+    episodes, id_episodes = training_episodes(task, config.data)
+    dataset = training_windows(
+        task, config, episodes, normalizer=run.normalizer, id_episodes=id_episodes
+    )
     generator = torch.Generator().manual_seed(args.seed)
     windows = dataset.sample(args.windows, generator).windows  # normalised (B, H, D)
     with torch.inference_mode():

@@ -5,6 +5,7 @@ from __future__ import annotations
 import dataclasses
 import json
 
+import h5py
 import numpy as np
 
 from stp.cli import main
@@ -78,12 +79,17 @@ def test_antmaze_train_then_evaluate(tmp_path, tiny_config: TrainConfig):
     from stp.data.generate.ant_policy import AntPolicyConfig, ant_policy_path, train_ant_policy
     from stp.data.sources import generate_dataset
     from stp.tasks import get_task
+    from stp.training.trainer import training_episodes
 
     root = tmp_path / "data"
     sac = AntPolicyConfig(sac_steps=200, learning_starts=100, checkpoint_every=1000)
     train_ant_policy(0, ant_policy_path(0, root), sac, progress=False)
     task = get_task("antmaze-medium-diverse")
-    generate_dataset(task, 4000, 0, root, progress=False)  # 250 steps per env
+    file = generate_dataset(task, 4000, 0, root, progress=False)  # 250 steps per env
+    # The barely trained ant reaches the goal only by chance: mark an arrival at step 245 of the
+    # first episode, so the default goal paths hold one path a plan fits in.
+    with h5py.File(file, "r+") as h5:
+        h5["rewards"][245], h5["terminals"][245] = 1.0, True
     config = dataclasses.replace(
         tiny_config,
         task=task.name,
@@ -92,6 +98,8 @@ def test_antmaze_train_then_evaluate(tmp_path, tiny_config: TrainConfig):
         stride=None,
         data=DataConfig(num_transitions=4000, data_dir=root),
     )
+    plans, steps = training_episodes(task, config.data)
+    assert plans.lengths[0] == 246 and plans.num_transitions < steps.num_transitions == 4000
     run_dir = train(config, progress=False)
     saved = read_config(run_dir)
     assert (saved.horizon, saved.stride, saved.discount) == (40, 25, 0.997)

@@ -1,4 +1,4 @@
-"""Goal-directed Maze2D training paths, as the pipeline the paper builds on cuts them.
+"""Goal-directed maze training paths, as the pipeline the paper builds on cuts them.
 
 D4RL's maze2d stream never resets: its `timeouts` mark the collecting controller's
 arrivals at random goal cells, so arrival-to-arrival episodes head for the evaluation
@@ -11,6 +11,10 @@ rewarded 1 teaches plans that stop on the goal disc's edge, still moving, and th
 never enters the goal. Here a path ends at the step of each pass through the goal disc
 that comes closest to the goal's centre; `WindowDataset(rest_dims=...)` then pads the plan
 tokens after that end with the same position at rest, without editing any real state.
+
+AntMaze (`first_arrival_paths`): Diffusion Veteran's antmaze planner dataset keeps only
+the collection episodes that reach the evaluation goal, each cut at its first step
+rewarded there (D4RL's terminal); the inverse dynamics learn from every episode.
 """
 
 from __future__ import annotations
@@ -80,5 +84,35 @@ def goal_directed_paths(
         terminals=np.zeros(len(index), dtype=bool),
         starts=np.concatenate([[0], np.cumsum(lengths)[:-1]]).astype(np.int64),
         lengths=lengths,
+        source=episodes.source,
+    )
+
+
+def first_arrival_paths(episodes: Episodes) -> Episodes:
+    """Each collection episode that reaches the evaluation goal, up to its first arrival.
+
+    The loaders end an AntMaze episode at every arrival (a terminal step), so a path is a
+    piece that ends on a terminal and begins a collection episode: the piece before it,
+    if any, ended on a timeout. What an episode does after arriving is left out.
+    """
+    ends = episodes.starts + episodes.lengths - 1
+    arrives = episodes.terminals[ends]
+    begins_episode = np.concatenate([[True], ~arrives[:-1]])
+    keep = np.flatnonzero(arrives & begins_episode)
+    if not len(keep):
+        raise DatasetError(
+            f"{episodes.source}: no episode reaches the evaluation goal (no terminal step), "
+            "so no goal-reaching path can be cut; check that the file is this maze's, or "
+            "train on all episodes with --data.maze-paths arrivals"
+        )
+    starts, lengths = episodes.starts[keep], episodes.lengths[keep]
+    index = np.concatenate([np.arange(s, s + n) for s, n in zip(starts, lengths, strict=True)])
+    return Episodes(
+        observations=episodes.observations[index],
+        actions=episodes.actions[index],
+        rewards=episodes.rewards[index],
+        terminals=episodes.terminals[index],
+        starts=np.concatenate([[0], np.cumsum(lengths)[:-1]]).astype(np.int64),
+        lengths=lengths.astype(np.int64),
         source=episodes.source,
     )

@@ -282,39 +282,62 @@ def load_task_episodes(
     maze_paths: str = "goal",
     minari_id: str | None = None,
 ) -> Episodes:
-    """The episodes `task` trains on: from `path` or the Minari dataset `minari_id` if
-    given, else from `source` (with the task's own D4RL file or Minari id).
+    """The episodes `task`'s planner and critic train on (see `load_training_episodes`)."""
+    plans, _ = load_training_episodes(
+        task, source, path, data_dir, num_transitions, seed, maze_paths, minari_id
+    )
+    return plans
 
-    A maze2d file that is not one of ours (no `generator` attribute) is taken to be
-    D4RL's and converted to PointMaze's frame. Maze episodes are then cut into
-    goal-directed paths (`maze_paths="goal"`, see data/maze_paths.py) or kept as the
-    controller's arrival-to-arrival episodes (`"arrivals"`). Kitchen data become the
-    30-dim state with D4RL's rewards (data/kitchen.py).
+
+def load_training_episodes(
+    task: TaskSpec,
+    source: str = "generated",
+    path: Path | None = None,
+    data_dir: Path | None = None,
+    num_transitions: int | None = None,
+    seed: int = 0,
+    maze_paths: str = "goal",
+    minari_id: str | None = None,
+) -> tuple[Episodes, Episodes]:
+    """(plans, steps): what the planner and critic learn from, and what the inverse
+    dynamics and the state statistics do (the same object except on AntMaze's goal paths).
+
+    Read from `path` or the Minari dataset `minari_id` if given, else from `source`
+    (with the task's own D4RL file or Minari id). A maze2d file that is not one of ours
+    (no `generator` attribute) is taken to be D4RL's and converted to PointMaze's frame.
+    With `maze_paths="goal"` (data/maze_paths.py) Maze2D's stream is cut into paths that
+    end at the evaluation goal, and AntMaze keeps for its plans only the episodes that
+    reach it, up to the arrival; `"arrivals"` keeps the file's episodes. Kitchen data
+    become the 30-dim state with D4RL's rewards (data/kitchen.py).
     """
     if path is not None and minari_id is not None:
         raise DatasetError(
             f"both --data.path {path} and --data.minari-id {minari_id} name a dataset; "
             "pass one of them"
         )
+    if maze_paths not in ("goal", "arrivals"):
+        raise DatasetError(f"unknown maze_paths {maze_paths!r}; use goal or arrivals")
     episodes, continuous = _load_episodes(
         task, source, path, data_dir, num_transitions, seed, minari_id
     )
     if task.domain == "kitchen":
         from stp.data.kitchen import kitchen_task_episodes
 
-        return kitchen_task_episodes(task, episodes)
-    if task.domain != "maze2d" or maze_paths == "arrivals":
-        return episodes
-    if maze_paths != "goal":
-        raise DatasetError(f"unknown maze_paths {maze_paths!r}; use goal or arrivals")
-    from stp.data.maze_paths import goal_directed_paths
+        episodes = kitchen_task_episodes(task, episodes)
+    if task.domain not in ("maze2d", "antmaze") or maze_paths == "arrivals":
+        return episodes, episodes
+    from stp.data.maze_paths import first_arrival_paths, goal_directed_paths
+
+    if task.domain == "antmaze":
+        return first_arrival_paths(episodes), episodes
     from stp.envs.maze import D4RL_GOAL_RADIUS, MAZE_LAYOUTS
 
     goal = MAZE_LAYOUTS[task.maze or ""].goal_xy
     # A path longer than an evaluation episode cannot show how to reach the goal in one.
-    return goal_directed_paths(
+    paths = goal_directed_paths(
         episodes, goal, D4RL_GOAL_RADIUS, task.episode_length, continuous=continuous
     )
+    return paths, paths
 
 
 def relabel_antmaze(task: TaskSpec, episodes: Episodes) -> Episodes:

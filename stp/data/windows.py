@@ -136,9 +136,15 @@ class WindowDataset:
         terminal_penalty: float = 0.0,
         reward_shift: float = 0.0,
         rest_dims: tuple[int, ...] = (),
+        id_episodes: Episodes | None = None,
     ):
         """`rest_dims` (e.g. a maze's velocity dims) are zeroed in the padding tokens past an
-        episode's end, so a plan that reaches the end holds its last position at rest."""
+        episode's end, so a plan that reaches the end holds its last position at rest.
+
+        `id_episodes` (default: `episodes`) give the inverse-dynamics tuples and the state
+        statistics: AntMaze plans learn from goal-reaching episodes only, while acting is
+        learnt from every step of the file.
+        """
         if horizon < 2 or stride < 1:
             raise ValueError(f"need horizon H >= 2 and stride M >= 1, got H={horizon} M={stride}")
         longest = int(episodes.lengths.max())
@@ -151,7 +157,14 @@ class WindowDataset:
         self.stride = stride
         self.obs_dim = episodes.obs_dim
         self.action_dim = episodes.action_dim
-        self.normalizer = normalizer or Normalizer.fit(episodes.observations)
+        steps = episodes if id_episodes is None else id_episodes
+        if steps.obs_dim != episodes.obs_dim or steps.action_dim != episodes.action_dim:
+            raise DatasetError(
+                f"{steps.source}: inverse-dynamics episodes have {steps.obs_dim}-dim states "
+                f"and {steps.action_dim}-dim actions, the plans' {episodes.obs_dim} and "
+                f"{episodes.action_dim}; pass episodes of the same task"
+            )
+        self.normalizer = normalizer or Normalizer.fit(steps.observations)
         rtg = returns_to_go(episodes, discount, absorbing_end, terminal_penalty, reward_shift)
         self.return_scaler = return_scaler or ReturnScaler(float(rtg.min()), float(rtg.max()))
         n = episodes.num_transitions
@@ -172,8 +185,17 @@ class WindowDataset:
         self._episode_last = torch.from_numpy(last)  # (N,) last index of each step's episode
         self._pad_index = torch.from_numpy(pad)  # (N,) row that pads windows past the end
         self._offsets = torch.arange(horizon) * stride  # (H,)
+        if id_episodes is None:
+            self._id_states, self._id_actions, id_last = self._states, self._actions, last
+        else:
+            self._id_states = self.normalizer.normalize(torch.from_numpy(steps.observations))
+            self._id_actions = torch.from_numpy(steps.actions)
+            id_last = np.repeat(steps.starts + steps.lengths - 1, steps.lengths)
+        self._id_shared = id_episodes is None
         # Inverse dynamics needs s_{k+M} inside k's episode.
-        self._id_steps = torch.from_numpy(np.flatnonzero(np.arange(len(last)) + stride <= last))
+        self._id_steps = torch.from_numpy(
+            np.flatnonzero(np.arange(len(id_last)) + stride <= id_last)
+        )
 
     def __len__(self) -> int:
         return self._num_steps
@@ -184,6 +206,11 @@ class WindowDataset:
         tensors = ("_states", "_actions", "_returns", "_episode_last", "_pad_index", "_offsets")
         for name in (*tensors, "_id_steps"):
             setattr(self, name, getattr(self, name).to(device))
+        if self._id_shared:
+            self._id_states, self._id_actions = self._states, self._actions
+        else:
+            self._id_states = self._id_states.to(device)
+            self._id_actions = self._id_actions.to(device)
         return self
 
     def window_indices(self, starts: torch.Tensor) -> torch.Tensor:
@@ -201,7 +228,7 @@ class WindowDataset:
         return WindowBatch(
             windows=windows,
             returns=self._returns[starts],
-            id_states=self._states[k],
-            id_next_states=self._states[k + self.stride],
-            id_actions=self._actions[k],
+            id_states=self._id_states[k],
+            id_next_states=self._id_states[k + self.stride],
+            id_actions=self._id_actions[k],
         )

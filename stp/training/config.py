@@ -28,8 +28,9 @@ class DataConfig:
     num_transitions: int | None = None
     seed: int = 0  # data-generation seed
     # Mazes: "goal" cuts paths that end at the evaluation goal and plans that rest there
-    # (data/maze_paths.py); "arrivals" keeps the controller's arrival-to-arrival episodes
-    # with the earlier critic target (gamma 0.99 on the sparse reward).
+    # (data/maze_paths.py; AntMaze: plans and critic learn only from the episodes that
+    # reach it, up to the arrival, the inverse dynamics from all); "arrivals" keeps the
+    # file's episodes (Maze2D: with the earlier critic target, gamma 0.99 on the reward).
     maze_paths: Literal["goal", "arrivals"] = "goal"
 
 

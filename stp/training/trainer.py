@@ -32,7 +32,7 @@ from tqdm import tqdm
 
 from stp.data.checks import check_task_dimensions, check_windows
 from stp.data.episodes import Episodes
-from stp.data.sources import load_task_episodes
+from stp.data.sources import load_training_episodes
 from stp.data.windows import Normalizer, ReturnScaler, WindowBatch, WindowDataset
 from stp.device import check_bf16
 from stp.models.networks import STPNetworks
@@ -136,7 +136,7 @@ def _train(
     checkpoint keeps the statistics the run was started with.
     """
     # 1. Data: windows, critic targets and inverse-dynamics tuples (every rank loads them).
-    episodes = training_episodes(task, config.data)
+    episodes, id_episodes = training_episodes(task, config.data)
     check_task_dimensions(task, episodes)
     check_windows(episodes, config.horizon, config.stride)  # type: ignore[arg-type]
     fingerprint = episodes.fingerprint()
@@ -150,6 +150,7 @@ def _train(
         episodes,
         normalizer=Normalizer.from_state_dict(payload["normalizer"]) if payload else None,
         return_scaler=ReturnScaler.from_state_dict(payload["return_scaler"]) if payload else None,
+        id_episodes=id_episodes,
     ).to(ranks.device)
 
     # 2. Build: networks, optimiser and the generator, restored when resuming.
@@ -212,9 +213,10 @@ def _train(
     return paths.root
 
 
-def training_episodes(task: TaskSpec, data: DataConfig) -> Episodes:
-    """The episodes a run with these data settings trains on (benchmarks read them too)."""
-    return load_task_episodes(
+def training_episodes(task: TaskSpec, data: DataConfig) -> tuple[Episodes, Episodes]:
+    """(plans, steps): the episodes a run with these data settings trains its planner and
+    critic on, and its inverse dynamics on (benchmarks read them too)."""
+    return load_training_episodes(
         task,
         source=data.source,
         path=data.path,
@@ -232,8 +234,10 @@ def training_windows(
     episodes: Episodes,
     normalizer: Normalizer | None = None,
     return_scaler: ReturnScaler | None = None,
+    id_episodes: Episodes | None = None,
 ) -> WindowDataset:
-    """The windows a run with `config` trains on (statistics from `episodes` unless given)."""
+    """The windows a run with `config` trains on (statistics from `id_episodes`, else
+    `episodes`, unless given)."""
     return WindowDataset(
         episodes,
         config.horizon,  # type: ignore[arg-type]
@@ -244,7 +248,11 @@ def training_windows(
         return_scaler=return_scaler,
         terminal_penalty=task.terminal_penalty,
         reward_shift=config.reward_shift,  # type: ignore[arg-type]
-        rest_dims=task.velocity_dims if config.data.maze_paths == "goal" else (),
+        # AntMaze pads at rest under both settings, as its runs before goal paths did.
+        rest_dims=task.velocity_dims
+        if config.data.maze_paths == "goal" or task.domain == "antmaze"
+        else (),
+        id_episodes=None if id_episodes is episodes else id_episodes,
     )
 
 

@@ -22,7 +22,7 @@ from stp.data.generate.antmaze import (
     commanded_goal_success,
     goal_cells,
 )
-from stp.data.sources import generate_dataset, load_task_episodes
+from stp.data.sources import generate_dataset, load_task_episodes, load_training_episodes
 from stp.envs.antmaze import ANTMAZE_LAYOUTS, PLAY_GOAL_CELLS, mean_goal_xy
 from stp.tasks import get_task
 
@@ -104,8 +104,10 @@ def test_collected_file_has_d4rl_layout_and_rewards_at_the_evaluation_goal(ant_d
     cells = {tuple(c) for c in ANTMAZE_LAYOUTS["medium"].xy_to_cell(arrays["infos/goal"])}
     assert cells <= set(PLAY_GOAL_CELLS["medium"])
     assert np.abs(arrays["actions"]).max() <= 1.0
-    episodes = load_task_episodes(task, data_dir=ant_data_dir, num_transitions=1200)
-    assert episodes.obs_dim == 29
+    episodes = load_task_episodes(
+        task, data_dir=ant_data_dir, num_transitions=1200, maze_paths="arrivals"
+    )
+    assert episodes.obs_dim == 29 and episodes.num_transitions == 1200
 
 
 def test_episodes_stay_whole_within_each_environment_stream(ant_data_dir: Path):
@@ -172,7 +174,7 @@ def test_minari_antmaze_reads_as_d4rl_layout_relabelled_at_the_evaluation_goal(
         )
     collector.close()
     task = get_task("antmaze-medium-diverse")
-    episodes = load_task_episodes(task, source="minari")
+    plans, episodes = load_training_episodes(task, source="minari")
     assert episodes.obs_dim == 29 and episodes.action_dim == 8
     np.testing.assert_allclose(episodes.observations[0, :2], starts[0]["achieved_goal"], rtol=1e-6)
     np.testing.assert_allclose(episodes.observations[0, 2:], starts[0]["observation"], rtol=1e-6)
@@ -181,3 +183,6 @@ def test_minari_antmaze_reads_as_d4rl_layout_relabelled_at_the_evaluation_goal(
     assert 30 + 9 in rewarded and episodes.terminals[30 + 9]
     assert 30 in episodes.starts and 40 in episodes.starts
     assert not (episodes.rewards[:30] > 0).any()  # episode 0 never came near the goal
+    # Plans learn from episode 1 up to its arrival only.
+    assert plans.lengths.tolist() == [10]
+    np.testing.assert_array_equal(plans.observations, episodes.observations[30:40])

@@ -7,7 +7,7 @@ import pytest
 import torch
 
 from stp.data.episodes import DatasetError, Episodes
-from stp.data.maze_paths import goal_directed_paths, goal_passes
+from stp.data.maze_paths import first_arrival_paths, goal_directed_paths, goal_passes
 from stp.data.windows import WindowDataset, returns_to_go
 
 GOAL = np.array([0.0, 0.0])
@@ -89,3 +89,55 @@ def test_shifted_reward_with_gamma_one_counts_the_steps_to_the_goal() -> None:
     x = np.arange(-3, 0.01, 0.5)  # rewarded on the last two steps (|x| <= 0.5)
     rtg = returns_to_go(stream(x), discount=1.0, absorbing_end=True, reward_shift=-1.0)
     np.testing.assert_allclose(rtg, [-5, -4, -3, -2, -1, 0, 0])
+
+
+def collection(pieces: list[tuple[int, bool]]) -> Episodes:
+    """AntMaze-style episodes as the loaders give them: (length, ends on an arrival)."""
+    n = sum(length for length, _ in pieces)
+    ends, terminals = np.zeros(n, dtype=bool), np.zeros(n, dtype=bool)
+    last = np.cumsum([length for length, _ in pieces]) - 1
+    ends[last] = True
+    terminals[last[[arrives for _, arrives in pieces]]] = True
+    return Episodes.from_flat(
+        observations=np.arange(n, dtype=np.float32)[:, None].repeat(3, axis=1),
+        actions=np.zeros((n, 2)),
+        rewards=terminals.astype(np.float32),
+        terminals=terminals,
+        episode_ends=ends,
+    )
+
+
+def test_first_arrival_paths_keep_each_reaching_episode_up_to_its_first_arrival() -> None:
+    # Episode A times out; B arrives at step 4, wanders, arrives again 3 steps later and
+    # times out 2 steps after that; C arrives at its step 6; D times out.
+    episodes = collection([(5, False), (4, True), (3, True), (2, False), (6, True), (8, False)])
+    paths = first_arrival_paths(episodes)
+    assert paths.lengths.tolist() == [4, 6]
+    np.testing.assert_array_equal(paths.observations[:, 0], [5, 6, 7, 8, 14, 15, 16, 17, 18, 19])
+    assert paths.terminals.tolist() == [False] * 3 + [True] + [False] * 5 + [True]
+    # The critic's target: every step to the arrival costs 1, the arrival nothing.
+    rtg = returns_to_go(paths, discount=1.0, absorbing_end=True, reward_shift=-1.0)
+    np.testing.assert_allclose(rtg[:4], [-3, -2, -1, 0])
+
+
+def test_first_arrival_paths_refuse_a_file_that_never_arrives() -> None:
+    with pytest.raises(DatasetError, match=r"no episode reaches the evaluation goal.*arrivals"):
+        first_arrival_paths(collection([(5, False), (7, False)]))
+
+
+def test_inverse_dynamics_tuples_and_statistics_come_from_id_episodes() -> None:
+    steps = collection([(5, False), (4, True), (3, True), (2, False), (6, True), (8, False)])
+    paths = first_arrival_paths(steps)
+    ds = WindowDataset(paths, horizon=3, stride=2, discount=1.0, id_episodes=steps)
+    np.testing.assert_allclose(ds.normalizer.mean, steps.observations.mean(0), rtol=1e-5)
+    assert len(ds) == paths.num_transitions  # windows start only on the paths
+    batch = ds.sample(512, torch.Generator().manual_seed(0))
+    s = ds.normalizer.unnormalize(batch.id_states)[:, 0].numpy()
+    s_next = ds.normalizer.unnormalize(batch.id_next_states)[:, 0].numpy()
+    np.testing.assert_allclose(s_next - s, 2.0, atol=1e-4)  # s_{k+M} within k's episode
+    # Tuples are drawn from the timed-out episodes too (A: rows 0..2, D: rows 20..25).
+    assert (s < 3).any() and (s >= 20).any()
+    with pytest.raises(DatasetError, match="inverse-dynamics episodes have 2-dim states"):
+        odd = Episodes.from_flat(np.zeros((6, 2)), np.zeros((6, 2)), np.zeros(6),
+                                 np.zeros(6, bool), np.zeros(6, bool))  # fmt: skip
+        WindowDataset(paths, horizon=3, stride=2, discount=1.0, id_episodes=odd)
