@@ -4,7 +4,8 @@ For every task x training seed, STP is trained once with the task's defaults (ca
 --root as `<task>-seed<S>`); a variant that trains differently gets its own run,
 `<task>-<name>-seed<S>` (`stp-arrivals`: the earlier pipeline, the controller's
 arrival-to-arrival episodes and sparse critic target; `stp-position-weight-10`: x, y
-weighted 10 : 1 in the shortcut loss). Then each planner variant is evaluated on episode
+weighted 10 : 1 in the shortcut loss; `stp-position-weight-1`: the paper's plain MSE,
+AntMaze's cpu-preset default being 30 : 1). Then each planner variant is evaluated on episode
 seeds --episode-seed .. + episodes - 1 (cached in the run's eval/ folder). The variant
 `iql` is d3rlpy's IQL (IQL's D4RL settings; AntMaze: reward - 1, expectile 0.9,
 temperature 10), trained for --baseline-steps on the same file with the same training seed
@@ -73,12 +74,14 @@ VARIANTS: dict[str, PlannerConfig] = {
     "stp-k1-no-warm-start": PlannerConfig(sampling_steps=1, warm_start=False),
     "stp-k2-no-warm-start": PlannerConfig(sampling_steps=2, warm_start=False),
     "stp-arrivals": PlannerConfig(),
+    "stp-position-weight-1": PlannerConfig(),
     "stp-position-weight-10": PlannerConfig(),
     "stp-position-weight-30": PlannerConfig(),
 }
 # Variants trained with other settings: (run-name part, how their config differs).
 TRAININGS: dict[str, tuple[str, dict[str, Any]]] = {
     "stp-arrivals": ("arrivals", {"data": {"maze_paths": "arrivals"}}),
+    "stp-position-weight-1": ("xy1", {"objective": {"position_weight": 1.0}}),
     "stp-position-weight-10": ("xy10", {"objective": {"position_weight": 10.0}}),
     "stp-position-weight-30": ("xy30", {"objective": {"position_weight": 30.0}}),
 }

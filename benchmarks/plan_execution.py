@@ -77,8 +77,7 @@ def main() -> None:
         ant = load_ant_policy(ant_policy_path(args.ant_seed, resolve_data_dir(None)))
 
     def make_policy(first: int, action_space):
-        planner_config = dataclasses.replace(config, noise_seed=config.noise_seed + first)
-        planner = STPPlanner(run, planner_config, action_space.low, action_space.high)
+        planner = STPPlanner(run, config.from_episode(first), action_space.low, action_space.high)
         return planner if ant is None else BehaviourExecutor(planner, ant, args.token)
 
     began = time.perf_counter()

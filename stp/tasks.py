@@ -44,6 +44,8 @@ class TaskSpec:
     relative_xy: bool = False  # inverse dynamics ignores the absolute position (mazes)
     reports_success: bool = True  # the env sets info["success"]; False prints success n/a
     train_steps: int = 6000  # gradient steps when --steps is not given (cpu preset)
+    # x, y weight in the shortcut loss under the cpu preset (see ShortcutObjectiveConfig)
+    position_weight: float = 1.0
     velocity_dims: tuple[int, ...] = ()  # observation dims zeroed where a plan rests (mazes)
     env_kwargs: dict = field(default_factory=dict)  # extra gym.make arguments
 
@@ -159,6 +161,11 @@ def _build_registry() -> dict[str, TaskSpec]:
                     absorbing_end=True,
                     relative_xy=True,
                     velocity_dims=tuple(range(15, 29)),  # qvel in D4RL's 29-dim layout
+                    # The cpu preset's small DiT learns plans the ant can follow only with
+                    # x, y weighted 30 : 1 and 24k steps (0 -> 36 on medium-play, seed 0;
+                    # benchmarks/RESULTS.md); the paper preset keeps the plain MSE.
+                    train_steps=24_000,
+                    position_weight=30.0,
                 )
             )
     loco_refs = {

@@ -272,15 +272,16 @@ def test_stale_temporary_files_of_dead_processes_are_removed(tmp_path: Path):
     assert sorted(p.name for p in tmp_path.iterdir()) == [other_target.name, "data.hdf5"]
 
 
-def _killed_then_rerun(argv: list[str], marker, seconds: float) -> None:
-    """Start `stp argv`, kill -9 it `seconds` after `marker()` turns true, run it again."""
-    process = subprocess.Popen([sys.executable, "-m", "stp", *argv], stderr=subprocess.DEVNULL)
-    deadline = time.monotonic() + 120
-    while not marker() and time.monotonic() < deadline and process.poll() is None:
-        time.sleep(0.02)
-    time.sleep(seconds)
-    process.send_signal(signal.SIGKILL)
-    assert process.wait() == -signal.SIGKILL, "it finished before the kill; lengthen the job"
+def _killed_then_rerun(argv: list[str], log: Path, marker, seconds: float) -> None:
+    """Start `stp argv` (stderr to `log`), kill -9 it `seconds` after `marker()`, rerun it."""
+    with log.open("w") as stderr:
+        process = subprocess.Popen([sys.executable, "-m", "stp", *argv], stderr=stderr)
+        deadline = time.monotonic() + 120
+        while not marker() and time.monotonic() < deadline and process.poll() is None:
+            time.sleep(0.02)
+        time.sleep(seconds)
+        process.send_signal(signal.SIGKILL)
+        assert process.wait() == -signal.SIGKILL, "it finished before the kill; lengthen the job"
     subprocess.run([sys.executable, "-m", "stp", *argv], check=True, capture_output=True)
 
 
@@ -293,7 +294,9 @@ def test_killed_data_generation_and_evaluation_finish_as_if_uninterrupted(
     data = tmp_path / "data"
     generate = ["data", "generate", "maze2d-umaze", "--num-transitions", "30000",
                 "--data-dir", str(data)]  # fmt: skip
-    _killed_then_rerun(generate, lambda: True, seconds=4.0)
+    log = tmp_path / "stderr.log"
+    # Killed once its progress bar shows (the collection takes about 2 s of its 4-5 s).
+    _killed_then_rerun(generate, log, lambda: "maze2d-umaze:" in log.read_text(), seconds=0.3)
     clean = generate_dataset(get_task("maze2d-umaze"), 30000, 0, tmp_path / "clean", False)
     with h5py.File(data / clean.name) as a, h5py.File(clean) as b:
         np.testing.assert_array_equal(a["observations"][()], b["observations"][()])
@@ -302,7 +305,7 @@ def test_killed_data_generation_and_evaluation_finish_as_if_uninterrupted(
     run_dir = trained_tiny(tiny_config)
     evaluate = ["evaluate", str(run_dir), "--episodes", "3", "--parallel", "1",
                 "--candidates", "4", "--no-plot"]  # fmt: skip
-    _killed_then_rerun(evaluate, lambda: (run_dir / "eval").exists(), seconds=1.0)
+    _killed_then_rerun(evaluate, log, lambda: (run_dir / "eval").exists(), seconds=1.0)
     (result,) = (run_dir / "eval").glob("*.json")
     after_kill = json.loads(result.read_text())
     result.unlink()

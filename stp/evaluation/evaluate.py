@@ -66,8 +66,7 @@ def evaluate_run(
     planners: list[STPPlanner] = []
 
     def make_planner(first: int, action_space) -> STPPlanner:
-        # Episode i's sampling noise is seeded noise_seed + i, whatever the batching.
-        config = dataclasses.replace(planner, noise_seed=planner.noise_seed + first)
+        config = planner.from_episode(first)
         planners.append(STPPlanner(run, config, action_space.low, action_space.high))
         return planners[-1]
 

@@ -39,8 +39,9 @@ class ShortcutObjectiveConfig:
     target_clip: float = 4.0  # bootstrap targets are clipped to [-clip, clip]
     ema_targets: bool = True  # bootstrap targets from the EMA network (True) or the online one
     # Weight of x, y (a maze state's first two dims) in the loss against 1 for every other
-    # dim, the mean weight kept at 1; 1 is the paper's plain MSE. Mazes only.
-    position_weight: float = 1.0
+    # dim, the mean weight kept at 1; 1 is the paper's plain MSE. Mazes only. Default: the
+    # task's under the cpu preset (AntMaze 30, measured), 1 under the paper preset.
+    position_weight: float | None = None
 
 
 @dataclass

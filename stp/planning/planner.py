@@ -69,6 +69,11 @@ class PlannerConfig:
             candidates=self.candidates or task.candidates,
         )
 
+    def from_episode(self, first: int) -> PlannerConfig:
+        """The config of a planner whose environment 0 runs episode `first` of a rollout:
+        episode i's sampling noise is seeded noise_seed + i, whatever the batching."""
+        return dataclasses.replace(self, noise_seed=self.noise_seed + first)
+
     def label(self) -> str:
         """A file-name-safe name of resolved settings, e.g. K3-C30-warm-fea5."""
         label = f"K{self.sampling_steps}-C{self.candidates}-"

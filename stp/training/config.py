@@ -103,11 +103,14 @@ def resolve_config(config: TrainConfig) -> TrainConfig:
     The only place these defaults are resolved; everything downstream reads the result.
     """
     task = get_task(config.task)
-    if config.objective.position_weight != 1.0 and not task.relative_xy:
+    weight = config.objective.position_weight
+    if weight is not None and weight != 1.0 and not task.relative_xy:
         raise ValueError(
             f"--objective.position-weight weighs a maze state's x, y; {task.name} has no "
             "position dims (leave it at 1)"
         )
+    if weight is None:
+        weight = task.position_weight if config.preset == "cpu" else 1.0
     discount, reward_shift = task.discount, task.reward_shift
     if task.domain == "maze2d" and config.data.maze_paths == "arrivals":
         discount, reward_shift = 0.99, 0.0  # the sparse-reward target of those episodes
@@ -119,10 +122,12 @@ def resolve_config(config: TrainConfig) -> TrainConfig:
         discount=config.discount if config.discount is not None else discount,
         reward_shift=config.reward_shift if config.reward_shift is not None else reward_shift,
         model=config.model or model_preset(config.preset, task.domain),
+        objective=dataclasses.replace(config.objective, position_weight=weight),
         run_dir=config.run_dir or Path("runs") / f"{config.task}-{config.preset}-seed{config.seed}",
     )
 
 
 def is_resolved(config: TrainConfig) -> bool:
-    fields = (config.steps, config.horizon, config.stride, config.discount, config.reward_shift)
+    fields = (config.steps, config.horizon, config.stride, config.discount, config.reward_shift,
+              config.objective.position_weight)  # fmt: skip
     return None not in (*fields, config.model, config.run_dir)

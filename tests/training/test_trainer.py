@@ -177,6 +177,25 @@ def test_steps_default_to_the_tasks_when_not_given(tiny_config: TrainConfig):
     large = resolve_config(dataclasses.replace(tiny_config, task="maze2d-large", steps=None))
     assert large.steps == 24_000
     assert resolve_config(dataclasses.replace(tiny_config, steps=30)).steps == 30
+    ant = resolve_config(dataclasses.replace(tiny_config, task="antmaze-large-play", steps=None))
+    assert ant.steps == 24_000
+
+
+def test_position_weight_defaults_to_the_tasks_under_the_cpu_preset(tiny_config: TrainConfig):
+    from stp.objectives.shortcut import ShortcutObjectiveConfig
+    from stp.training.config import resolve_config
+
+    def weight(task: str, preset: str = "cpu", given: float | None = None) -> float | None:
+        objective = ShortcutObjectiveConfig(position_weight=given)
+        config = dataclasses.replace(
+            tiny_config, task=task, preset=preset, model=None, objective=objective
+        )
+        return resolve_config(config).objective.position_weight
+
+    assert weight("antmaze-medium-play") == 30.0
+    assert weight("antmaze-medium-play", preset="paper") == 1.0  # the paper's plain MSE
+    assert weight("antmaze-medium-play", given=1.0) == 1.0
+    assert weight("maze2d-umaze") == weight("hopper-medium") == 1.0
 
 
 def test_a_checkpoint_from_before_the_rename_still_loads(tiny_config: TrainConfig):
