@@ -25,7 +25,8 @@ class Generate:
     --target-score ("medium", collected by it; "medium-replay", its replay
     buffer); the policy is trained once per robot and seed and saved under behaviour/.
     AntMaze: breadth-first-search waypoints followed by a direction-following SAC ant,
-    trained once per seed (1M steps, about 3 hours on one core) and saved there too.
+    stp's shipped one for seed 0, else trained once per seed (1M steps, 2-3 hours on a
+    CPU) and saved there too.
     """
 
     task: tyro.conf.Positional[str]  # task name, e.g. maze2d-umaze or hopper-medium
@@ -35,6 +36,9 @@ class Generate:
     seed: int = 0  # collection seed; the same seed gives the same file
     data_dir: Path | None = None  # default: $STP_DATA_DIR or ~/.cache/stp
     behaviour: BehaviourConfig = field(default_factory=BehaviourConfig)  # locomotion only
+    # AntMaze: train the low-level ant here (when the data directory has none) instead
+    # of installing the one stp ships for seed 0
+    train_ant: bool = False
 
 
 @dataclass
@@ -115,6 +119,7 @@ def data_command(command: tyro.conf.OmitArgPrefixes[DataCommand]) -> None:
             command.seed,
             command.data_dir,
             behaviour=command.behaviour,
+            train_ant=command.train_ant,
         )
         print(f"wrote {path} in {time.perf_counter() - tick:.1f} s")
         return

@@ -73,10 +73,12 @@ def generate_dataset(
     progress: bool = True,
     behaviour: BehaviourConfig | None = None,
     ant_policy: AntPolicyConfig | None = None,
+    train_ant: bool = False,
 ) -> Path:
     """Generate `task`'s dataset into the data directory (atomically) and return its path.
 
-    `behaviour` trains locomotion's SAC policies, `ant_policy` AntMaze's low-level ant.
+    `behaviour` trains locomotion's SAC policies, `ant_policy` AntMaze's low-level ant;
+    `train_ant` trains that ant here even where stp ships one for the seed.
     """
     if num_transitions is not None and num_transitions < 1:
         raise DatasetError(
@@ -86,7 +88,9 @@ def generate_dataset(
     if task.collector == "sac":
         return _generate_locomotion(task, num_transitions, seed, data_dir, progress, behaviour)
     if task.collector == "ant-waypoints":
-        return _generate_antmaze(task, num_transitions, seed, data_dir, progress, ant_policy)
+        return _generate_antmaze(
+            task, num_transitions, seed, data_dir, progress, ant_policy, train_ant
+        )
     if task.collector != "waypoints" or task.maze is None:
         raise DatasetError(
             f"{task.name}: `stp data generate` supports the maze2d, antmaze and locomotion "
@@ -172,17 +176,27 @@ def _generate_antmaze(
     data_dir: Path | None,
     progress: bool,
     ant_policy_config: AntPolicyConfig | None,
+    train_ant: bool,
 ) -> Path:
-    """Collect with the saved direction-following ant (trained first if absent: long)."""
+    """Collect with the saved direction-following ant: if absent, the shipped one is
+    installed (seed 0) or, with `train_ant`, a custom config or no shipped one, trained."""
     from stp.data.generate import ant_policy
     from stp.data.generate.antmaze import collect_antmaze
 
     assert task.maze is not None
     policy_path = ant_policy.ant_policy_path(seed, resolve_data_dir(data_dir))
+    # The shipped ant is the default recipe's: a custom one (ant_policy_config) trains.
+    install = not train_ant and ant_policy_config is None and not policy_path.is_file()
+    if install and ant_policy.install_shipped_ant_policy(seed, policy_path):
+        print(
+            f"using the ant policy shipped with stp (seed {seed}, 1M SAC steps of the "
+            f"default recipe), copied to {policy_path}; --train-ant trains one here",
+            file=sys.stderr,
+        )
     if not policy_path.is_file():
         print(
             f"training the low-level ant policy {policy_path} first (1M SAC steps, about "
-            "3 hours on one CPU core; interrupt-safe: run the command again to go on)",
+            "2-3 hours on a CPU; interrupt-safe: run the command again to go on)",
             file=sys.stderr,
         )
         ant_policy.train_ant_policy(seed, policy_path, ant_policy_config, progress=progress)

@@ -2,6 +2,8 @@
 
 from __future__ import annotations
 
+import dataclasses
+import json
 import warnings
 from pathlib import Path
 
@@ -57,6 +59,48 @@ def test_ant_policy_resumes_after_a_kill(tmp_path: Path, monkeypatch: pytest.Mon
     assert [step for step, _ in record.evaluations] == [100, 200]
     assert load_ant_policy(path).num_timesteps == 200
     assert not path.with_name(f"{path.stem}.partial.zip").exists()
+
+
+def test_a_missing_ant_is_installed_from_the_shipped_one_and_train_ant_trains(
+    ant_data_dir: Path, tmp_path: Path, monkeypatch: pytest.MonkeyPatch
+):
+    import shutil
+
+    from stp.data.generate import ant_policy
+
+    shipped = tmp_path / "assets"
+    shipped.mkdir()
+    for suffix in (".zip", ".json"):
+        shutil.copy(ant_policy_path(0, ant_data_dir).with_suffix(suffix), shipped)
+    monkeypatch.setattr(ant_policy, "SHIPPED_DIR", shipped)
+    trained: list[int] = []
+
+    def tiny_training(seed: int, path: Path, config=None, progress: bool = True):
+        trained.append(seed)
+        return train_ant_policy(seed, path, TINY_SAC, progress=False)
+
+    monkeypatch.setattr(ant_policy, "train_ant_policy", tiny_training)
+    task = get_task("antmaze-medium-play")
+    installed = tmp_path / "installed"
+    generate_dataset(task, 300, 0, installed, progress=False)
+    assert trained == []  # seed 0: the shipped ant, copied with its record
+    copied = ant_policy_path(0, installed)
+    assert copied.read_bytes() == (shipped / copied.name).read_bytes()
+    assert ant_policy_path(0, installed).with_suffix(".json").is_file()
+    generate_dataset(task, 300, 0, tmp_path / "own", progress=False, train_ant=True)
+    generate_dataset(task, 300, 1, installed, progress=False)  # no shipped ant for seed 1
+    assert trained == [0, 1]
+
+
+def test_the_shipped_ant_is_the_default_recipes_full_run():
+    from stp.data.generate.ant_policy import SHIPPED_DIR, AntPolicyRecord
+
+    path = SHIPPED_DIR / "ant-direction-sac-seed0.zip"
+    if not path.is_file():
+        pytest.skip("no ant policy shipped in this checkout")
+    record = AntPolicyRecord(**json.loads(path.with_suffix(".json").read_text()))
+    assert record.sac_steps == AntPolicyConfig().sac_steps == load_ant_policy(path).num_timesteps
+    assert record.config == dataclasses.asdict(AntPolicyConfig())
 
 
 def test_waypoints_follow_a_shortest_grid_path():

@@ -12,6 +12,7 @@ are saved beside the policy (`*.partial.*`), and a killed run continues from the
 from __future__ import annotations
 
 import json
+import shutil
 from dataclasses import asdict, dataclass, field
 from pathlib import Path
 from typing import TYPE_CHECKING, Any
@@ -62,6 +63,25 @@ class AntPolicyRecord:
 
 def ant_policy_path(seed: int, data_dir: Path) -> Path:
     return data_dir / "behaviour" / f"ant-direction-sac-seed{seed}.zip"
+
+
+# Policies trained here with AntPolicyConfig's defaults and shipped with the package
+# (seed 0; its record, with the training curve, beside it), so AntMaze data can be
+# generated without first spending hours on SAC, and come from the same ant everywhere.
+SHIPPED_DIR = Path(__file__).parent / "assets"
+
+
+def install_shipped_ant_policy(seed: int, policy_path: Path) -> bool:
+    """Copy the shipped policy of `seed` (and its record) to `policy_path`; False if none."""
+    shipped = SHIPPED_DIR / ant_policy_path(seed, Path()).name
+    if not shipped.is_file():
+        return False
+    policy_path.parent.mkdir(parents=True, exist_ok=True)
+    record = shipped.with_suffix(".json")
+    if record.is_file():
+        atomic_write(policy_path.with_suffix(".json"), lambda tmp: shutil.copyfile(record, tmp))
+    atomic_write(policy_path, lambda tmp: shutil.copyfile(shipped, tmp))  # last: "installed"
+    return True
 
 
 def direction_speed(model: SAC, episodes: int, seed: int, length: int = 500) -> float:
