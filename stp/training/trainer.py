@@ -334,7 +334,8 @@ def build(
         optimizer.load_state_dict(payload["optimizer"])  # moves its state to the device
         restore_generator(generator, payload, config.seed, ranks.rank)
     replicas = Replicas.of(networks, ranks.device, ranks.parallel, bf16)
-    weights = state_weights(dataset.obs_dim, config.objective.position_weight)  # type: ignore[arg-type]
+    position_weight = config.objective.position_weight  # filled in by resolve_config
+    weights = state_weights(dataset.obs_dim, position_weight)  # type: ignore[arg-type]
     if weights is not None:
         weights = weights.to(ranks.device)
     return TrainingState(networks, optimizer, generator, step, replicas, ranks, weights)
