@@ -162,8 +162,9 @@ def _build_registry() -> dict[str, TaskSpec]:
                     relative_xy=True,
                     velocity_dims=tuple(range(15, 29)),  # qvel in D4RL's 29-dim layout
                     # The cpu preset's small DiT learns plans the ant can follow only with
-                    # x, y weighted 30 : 1 and 24k steps (0 -> 36 on medium-play, seed 0;
-                    # benchmarks/RESULTS.md); the paper preset keeps the plain MSE.
+                    # x, y weighted 30 : 1 and 24k steps (plain MSE at 6k: 0 on medium-play;
+                    # these: 37.3 +- 11.6 over 3 seeds; benchmarks/RESULTS.md); the paper
+                    # preset keeps the plain MSE.
                     train_steps=24_000,
                     position_weight=30.0,
                 )
