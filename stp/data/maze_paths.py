@@ -88,16 +88,26 @@ def goal_directed_paths(
     )
 
 
+# The ant moves at most 0.38 per step in the generated files (0.28 after an arrival);
+# the smallest jump at a reset that follows an arrival is 0.66 (antmaze-large-diverse).
+RESET_JUMP = 0.5
+
+
 def first_arrival_paths(episodes: Episodes) -> Episodes:
     """Each collection episode that reaches the evaluation goal, up to its first arrival.
 
     The loaders end an AntMaze episode at every arrival (a terminal step), so a path is a
-    piece that ends on a terminal and begins a collection episode: the piece before it,
-    if any, ended on a timeout. What an episode does after arriving is left out.
+    piece that ends on a terminal and begins a collection episode. A piece begins one if
+    the piece before it timed out, or arrived but the ant then jumps more than
+    `RESET_JUMP` in x, y: the collection episode ended inside the goal and the next
+    began elsewhere, which no flag records. What an episode does after arriving is left
+    out.
     """
     ends = episodes.starts + episodes.lengths - 1
     arrives = episodes.terminals[ends]
-    begins_episode = np.concatenate([[True], ~arrives[:-1]])
+    xy = episodes.observations[:, :2]
+    jumps = np.linalg.norm(xy[episodes.starts[1:]] - xy[ends[:-1]], axis=1) > RESET_JUMP
+    begins_episode = np.concatenate([[True], ~arrives[:-1] | jumps])
     keep = np.flatnonzero(arrives & begins_episode)
     if not len(keep):
         raise DatasetError(

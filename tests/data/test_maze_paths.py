@@ -91,15 +91,23 @@ def test_shifted_reward_with_gamma_one_counts_the_steps_to_the_goal() -> None:
     np.testing.assert_allclose(rtg, [-5, -4, -3, -2, -1, 0, 0])
 
 
-def collection(pieces: list[tuple[int, bool]]) -> Episodes:
-    """AntMaze-style episodes as the loaders give them: (length, ends on an arrival)."""
+def collection(pieces: list[tuple[int, bool]], resets: tuple[int, ...] = ()) -> Episodes:
+    """AntMaze-style episodes as the loaders give them: (length, ends on an arrival).
+
+    The ant walks 0.1 per step in x and y; it jumps 5 at the start of the pieces whose
+    index is in `resets` (a reset no flag records). The last state dimension is the row.
+    """
     n = sum(length for length, _ in pieces)
     ends, terminals = np.zeros(n, dtype=bool), np.zeros(n, dtype=bool)
     last = np.cumsum([length for length, _ in pieces]) - 1
     ends[last] = True
     terminals[last[[arrives for _, arrives in pieces]]] = True
+    row = np.arange(n, dtype=np.float32)
+    xy = 0.1 * row
+    for piece in resets:
+        xy[last[piece - 1] + 1 :] += 5.0
     return Episodes.from_flat(
-        observations=np.arange(n, dtype=np.float32)[:, None].repeat(3, axis=1),
+        observations=np.stack([xy, xy, row], axis=1),
         actions=np.zeros((n, 2)),
         rewards=terminals.astype(np.float32),
         terminals=terminals,
@@ -113,11 +121,20 @@ def test_first_arrival_paths_keep_each_reaching_episode_up_to_its_first_arrival(
     episodes = collection([(5, False), (4, True), (3, True), (2, False), (6, True), (8, False)])
     paths = first_arrival_paths(episodes)
     assert paths.lengths.tolist() == [4, 6]
-    np.testing.assert_array_equal(paths.observations[:, 0], [5, 6, 7, 8, 14, 15, 16, 17, 18, 19])
+    np.testing.assert_array_equal(paths.observations[:, 2], [5, 6, 7, 8, 14, 15, 16, 17, 18, 19])
     assert paths.terminals.tolist() == [False] * 3 + [True] + [False] * 5 + [True]
     # The critic's target: every step to the arrival costs 1, the arrival nothing.
     rtg = returns_to_go(paths, discount=1.0, absorbing_end=True, reward_shift=-1.0)
     np.testing.assert_allclose(rtg[:4], [-3, -2, -1, 0])
+
+
+def test_first_arrival_paths_keep_an_episode_that_follows_one_ended_inside_the_goal() -> None:
+    # A arrives at its step 4 and the collection episode ends there, inside the goal; B
+    # begins with a reset (the ant jumps) and arrives at its step 3. Only the jump tells
+    # B from a continuation of A after its arrival, like C.
+    pieces = [(4, True), (3, True), (2, True), (5, False)]
+    assert first_arrival_paths(collection(pieces, resets=(1,))).lengths.tolist() == [4, 3]
+    assert first_arrival_paths(collection(pieces)).lengths.tolist() == [4]
 
 
 def test_first_arrival_paths_refuse_a_file_that_never_arrives() -> None:
@@ -132,8 +149,8 @@ def test_inverse_dynamics_tuples_and_statistics_come_from_id_episodes() -> None:
     np.testing.assert_allclose(ds.normalizer.mean, steps.observations.mean(0), rtol=1e-5)
     assert len(ds) == paths.num_transitions  # windows start only on the paths
     batch = ds.sample(512, torch.Generator().manual_seed(0))
-    s = ds.normalizer.unnormalize(batch.id_states)[:, 0].numpy()
-    s_next = ds.normalizer.unnormalize(batch.id_next_states)[:, 0].numpy()
+    s = ds.normalizer.unnormalize(batch.id_states)[:, 2].numpy()
+    s_next = ds.normalizer.unnormalize(batch.id_next_states)[:, 2].numpy()
     np.testing.assert_allclose(s_next - s, 2.0, atol=1e-4)  # s_{k+M} within k's episode
     # Tuples are drawn from the timed-out episodes too (A: rows 0..2, D: rows 20..25).
     assert (s < 3).any() and (s >= 20).any()
