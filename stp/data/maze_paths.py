@@ -88,26 +88,22 @@ def goal_directed_paths(
     )
 
 
-# The ant moves at most 0.38 per step in the generated files (0.28 after an arrival);
-# the smallest jump at a reset that follows an arrival is 0.66 (antmaze-large-diverse).
-RESET_JUMP = 0.5
-
-
-def first_arrival_paths(episodes: Episodes) -> Episodes:
+def first_arrival_paths(episodes: Episodes, goal_xy: np.ndarray, radius: float) -> Episodes:
     """Each collection episode that reaches the evaluation goal, up to its first arrival.
 
     The loaders end an AntMaze episode at every arrival (a terminal step), so a path is a
-    piece that ends on a terminal and begins a collection episode. A piece begins one if
-    the piece before it timed out, or arrived but the ant then jumps more than
-    `RESET_JUMP` in x, y: the collection episode ended inside the goal and the next
-    began elsewhere, which no flag records. What an episode does after arriving is left
-    out.
+    piece that ends on a terminal and begins a collection episode. No flag marks a
+    collection episode that ended inside the goal, but an arrival is rewarded for where
+    it leads: a piece that continues one starts within `radius` of `goal_xy`, so a piece
+    after an arrival that starts outside the goal disc began a new collection episode.
+    What an episode does after arriving is left out.
     """
     ends = episodes.starts + episodes.lengths - 1
     arrives = episodes.terminals[ends]
-    xy = episodes.observations[:, :2]
-    jumps = np.linalg.norm(xy[episodes.starts[1:]] - xy[ends[:-1]], axis=1) > RESET_JUMP
-    begins_episode = np.concatenate([[True], ~arrives[:-1] | jumps])
+    first_xy = episodes.observations[episodes.starts[1:], :2]
+    # The tolerance absorbs float32 storage of the positions the rewards were computed on.
+    reset = np.linalg.norm(first_xy - goal_xy, axis=1) > radius + 1e-3
+    begins_episode = np.concatenate([[True], ~arrives[:-1] | reset])
     keep = np.flatnonzero(arrives & begins_episode)
     if not len(keep):
         raise DatasetError(

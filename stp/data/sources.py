@@ -343,7 +343,10 @@ def load_training_episodes(
     from stp.data.maze_paths import first_arrival_paths, goal_directed_paths
 
     if task.domain == "antmaze":
-        return first_arrival_paths(episodes), episodes
+        from stp.envs.antmaze import ANTMAZE_LAYOUTS, D4RL_GOAL_RADIUS, mean_goal_xy
+
+        goal_xy = mean_goal_xy(ANTMAZE_LAYOUTS[task.maze or ""])
+        return first_arrival_paths(episodes, goal_xy, D4RL_GOAL_RADIUS), episodes
     from stp.envs.maze import D4RL_GOAL_RADIUS, MAZE_LAYOUTS
 
     goal = MAZE_LAYOUTS[task.maze or ""].goal_xy

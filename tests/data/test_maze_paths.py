@@ -94,8 +94,9 @@ def test_shifted_reward_with_gamma_one_counts_the_steps_to_the_goal() -> None:
 def collection(pieces: list[tuple[int, bool]], resets: tuple[int, ...] = ()) -> Episodes:
     """AntMaze-style episodes as the loaders give them: (length, ends on an arrival).
 
-    The ant walks 0.1 per step in x and y; it jumps 5 at the start of the pieces whose
-    index is in `resets` (a reset no flag records). The last state dimension is the row.
+    The ant stands 5 away from the goal at (0, 0), except on the first step after an
+    arrival, which is on the goal unless the piece is in `resets` (a new collection
+    episode began there, which no flag records). The last state dimension is the row.
     """
     n = sum(length for length, _ in pieces)
     ends, terminals = np.zeros(n, dtype=bool), np.zeros(n, dtype=bool)
@@ -103,11 +104,12 @@ def collection(pieces: list[tuple[int, bool]], resets: tuple[int, ...] = ()) -> 
     ends[last] = True
     terminals[last[[arrives for _, arrives in pieces]]] = True
     row = np.arange(n, dtype=np.float32)
-    xy = 0.1 * row
-    for piece in resets:
-        xy[last[piece - 1] + 1 :] += 5.0
+    xy = np.full((n, 2), 5.0, dtype=np.float32)
+    for piece in range(1, len(pieces)):
+        if pieces[piece - 1][1] and piece not in resets:
+            xy[last[piece - 1] + 1] = GOAL
     return Episodes.from_flat(
-        observations=np.stack([xy, xy, row], axis=1),
+        observations=np.column_stack([xy, row]),
         actions=np.zeros((n, 2)),
         rewards=terminals.astype(np.float32),
         terminals=terminals,
@@ -119,7 +121,7 @@ def test_first_arrival_paths_keep_each_reaching_episode_up_to_its_first_arrival(
     # Episode A times out; B arrives at step 4, wanders, arrives again 3 steps later and
     # times out 2 steps after that; C arrives at its step 6; D times out.
     episodes = collection([(5, False), (4, True), (3, True), (2, False), (6, True), (8, False)])
-    paths = first_arrival_paths(episodes)
+    paths = first_arrival_paths(episodes, GOAL, 0.5)
     assert paths.lengths.tolist() == [4, 6]
     np.testing.assert_array_equal(paths.observations[:, 2], [5, 6, 7, 8, 14, 15, 16, 17, 18, 19])
     assert paths.terminals.tolist() == [False] * 3 + [True] + [False] * 5 + [True]
@@ -130,21 +132,22 @@ def test_first_arrival_paths_keep_each_reaching_episode_up_to_its_first_arrival(
 
 def test_first_arrival_paths_keep_an_episode_that_follows_one_ended_inside_the_goal() -> None:
     # A arrives at its step 4 and the collection episode ends there, inside the goal; B
-    # begins with a reset (the ant jumps) and arrives at its step 3. Only the jump tells
-    # B from a continuation of A after its arrival, like C.
+    # begins outside the goal (a reset) and arrives at its step 3. Only where it begins
+    # tells B from a continuation of A after its arrival, like C.
     pieces = [(4, True), (3, True), (2, True), (5, False)]
-    assert first_arrival_paths(collection(pieces, resets=(1,))).lengths.tolist() == [4, 3]
-    assert first_arrival_paths(collection(pieces)).lengths.tolist() == [4]
+    after_a_reset = first_arrival_paths(collection(pieces, resets=(1,)), GOAL, 0.5)
+    assert after_a_reset.lengths.tolist() == [4, 3]
+    assert first_arrival_paths(collection(pieces), GOAL, 0.5).lengths.tolist() == [4]
 
 
 def test_first_arrival_paths_refuse_a_file_that_never_arrives() -> None:
     with pytest.raises(DatasetError, match=r"no episode reaches the evaluation goal.*arrivals"):
-        first_arrival_paths(collection([(5, False), (7, False)]))
+        first_arrival_paths(collection([(5, False), (7, False)]), GOAL, 0.5)
 
 
 def test_inverse_dynamics_tuples_and_statistics_come_from_id_episodes() -> None:
     steps = collection([(5, False), (4, True), (3, True), (2, False), (6, True), (8, False)])
-    paths = first_arrival_paths(steps)
+    paths = first_arrival_paths(steps, GOAL, 0.5)
     ds = WindowDataset(paths, horizon=3, stride=2, discount=1.0, id_episodes=steps)
     np.testing.assert_allclose(ds.normalizer.mean, steps.observations.mean(0), rtol=1e-5)
     assert len(ds) == paths.num_transitions  # windows start only on the paths
