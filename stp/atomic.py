@@ -26,11 +26,21 @@ def _pid_alive(pid: int) -> bool:
 
 def remove_stale_temporaries(path: Path) -> list[Path]:
     """Delete the temporary files of `path` left by processes that are gone."""
-    pattern = re.compile(rf"^\.{re.escape(path.name)}\.(\d+)\.tmp.*$")
+    return _remove_stale(path.parent, re.escape(path.name))
+
+
+def remove_stale_temporaries_in(directory: Path) -> list[Path]:
+    """Delete every temporary file in `directory` left by a process that is gone: a run
+    killed while writing a checkpoint it will not write again (its resume starts later)."""
+    return _remove_stale(Path(directory), r".+")
+
+
+def _remove_stale(directory: Path, name: str) -> list[Path]:
+    pattern = re.compile(rf"^\.{name}\.(\d+)\.tmp.*$")
     removed = []
-    if not path.parent.is_dir():
+    if not directory.is_dir():
         return removed
-    for candidate in path.parent.iterdir():
+    for candidate in directory.iterdir():
         match = pattern.match(candidate.name)
         if match and int(match.group(1)) != os.getpid() and not _pid_alive(int(match.group(1))):
             candidate.unlink(missing_ok=True)

@@ -16,7 +16,7 @@ import numpy as np
 import pytest
 import torch
 
-from stp.atomic import atomic_write, remove_stale_temporaries
+from stp.atomic import atomic_write, remove_stale_temporaries, remove_stale_temporaries_in
 from stp.cli import main
 from stp.data.d4rl import write_d4rl
 from stp.training import checkpoint as checkpoint_module
@@ -270,6 +270,9 @@ def test_stale_temporary_files_of_dead_processes_are_removed(tmp_path: Path):
     mine.unlink()
     atomic_write(target, lambda tmp: tmp.write_text("done"))
     assert sorted(p.name for p in tmp_path.iterdir()) == [other_target.name, "data.hdf5"]
+    # A directory-wide sweep (a resumed run's checkpoints) takes the other target's too.
+    assert remove_stale_temporaries_in(tmp_path) == [other_target]
+    assert [p.name for p in tmp_path.iterdir()] == ["data.hdf5"]
 
 
 def _killed_then_rerun(argv: list[str], log: Path, marker, seconds: float) -> None:

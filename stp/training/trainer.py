@@ -30,6 +30,7 @@ import torch
 from torch.utils.tensorboard import SummaryWriter
 from tqdm import tqdm
 
+from stp.atomic import remove_stale_temporaries_in
 from stp.data.checks import check_task_dimensions, check_windows
 from stp.data.episodes import Episodes
 from stp.data.sources import load_training_episodes
@@ -110,6 +111,7 @@ def train(
             # Rank 0 holds the run directory's lock for the whole run and reads its checkpoint.
             held.enter_context(run_lock(paths.root))
             payload = restore(paths, config, ranks.world_size) if resume else None
+            remove_stale_temporaries_in(paths.last.parent)
             if payload is None and paths.last.exists():
                 raise FileExistsError(
                     f"{paths.root} already holds a run; continue it with "

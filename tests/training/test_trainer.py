@@ -83,8 +83,9 @@ def test_resume_after_kill_matches_an_uninterrupted_run(tiny_config: TrainConfig
     process.wait()
     interrupted_at = load_checkpoint(last)["meta"]["step"]
     assert interrupted_at < 400
-    assert not list(last.parent.glob(".*.tmp"))  # no half-written checkpoint survives
+    # A kill during a write can leave its temporary file; the resume removes it.
     resume_training(killed, progress=False)
+    assert not list(last.parent.glob(".*.tmp*"))
     ref_rows = {r["step"]: r for r in read_log(reference)}
     resumed_rows = {r["step"]: r for r in read_log(killed)}
     assert resumed_rows["400"]
