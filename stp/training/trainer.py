@@ -111,12 +111,12 @@ def train(
             # Rank 0 holds the run directory's lock for the whole run and reads its checkpoint.
             held.enter_context(run_lock(paths.root))
             payload = restore(paths, config, ranks.world_size) if resume else None
-            remove_stale_temporaries_in(paths.last.parent)
             if payload is None and paths.last.exists():
                 raise FileExistsError(
                     f"{paths.root} already holds a run; continue it with "
                     f"`stp train --resume {paths.root}` or choose another --run-dir"
                 )
+            remove_stale_temporaries_in(paths.last.parent)
             return payload
 
         payload = ranks.from_rank0(open_run)
