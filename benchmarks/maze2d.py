@@ -15,7 +15,8 @@ seed's mean episode score, +- the standard error over seeds, for the D4RL plain 
 ("d4rl") and, for Maze2D, the after-first-arrival score ("sticky", see
 stp/evaluation/scores.py; AntMaze episodes end on arrival, so its one protocol is D4RL's).
 Records are merged into benchmarks/results/<domain>.json (maze2d.json, antmaze.json), one
-per (task, variant, protocol, episode seeds, training steps), replacing older ones.
+per (task, variant, protocol, episode seeds, training steps, AntMaze environment),
+replacing older ones.
 
     python benchmarks/maze2d.py --tasks maze2d-medium --seeds 0 1 2 --episodes 50 \\
         --variants stp stp-no-warm-start stp-no-psi stp-k1-no-warm-start
@@ -195,14 +196,11 @@ def run_sweep(
         for trained in sorted({training(v) for v in planners})
         for seed in sweep.seeds
     }
-    data = {
-        task: jobs.submit(
-            prepared_data,
-            train_config(task, sweep.seeds[0], sweep.steps, root(task), base=base),
-            needs=Needs(cpus=1),
-        )
+    first = {
+        task: train_config(task, sweep.seeds[0], sweep.steps, root(task), base=base)
         for task in sweep.tasks
     }
+    data = {task: jobs.submit(prepared_data, first[task], needs=Needs(cpus=1)) for task in first}
     progress = isinstance(jobs, LocalJobs)  # no progress bars from Ray's workers
     runs = {
         key: jobs.submit(trained_run, config, data[key[0]], device, progress, needs=needs)
@@ -240,7 +238,7 @@ def run_sweep(
             ]
     rows = []
     for (task, variant), handles in evaluations.items():
-        rows += records(task, variant, jobs.gather(handles), sweep)
+        rows += records(task, variant, jobs.gather(handles), sweep, first[task].environment)
     return rows
 
 
@@ -269,8 +267,11 @@ def over_seeds(values: list[float]) -> tuple[float, float | None]:
     return mean, standard_error(np.asarray(values)) if len(values) > 1 else None
 
 
-def records(task: str, variant: str, results: list[dict], sweep: Sweep) -> list[dict]:
-    """One record per protocol from the per-seed evaluation JSONs."""
+def records(
+    task: str, variant: str, results: list[dict], sweep: Sweep, environment: str | None = None
+) -> list[dict]:
+    """One record per protocol from the per-seed evaluation JSONs; AntMaze's carry the
+    environment they were evaluated in (`env`: "d4rl" or "gymnasium-robotics")."""
     out = []
     for protocol, key in (("d4rl", "score_mean"), ("sticky", "sticky_score_mean")):
         if any(r.get(key) is None for r in results):
@@ -292,15 +293,17 @@ def records(task: str, variant: str, results: list[dict], sweep: Sweep) -> list[
                 "train_steps": results[0]["train_step"],
                 "preset": "d3rlpy" if variant in BASELINES else "cpu",
                 "date": time.strftime("%Y-%m-%d", time.gmtime()),
+                **({"env": environment} if environment is not None else {}),
             }
         )
     return out
 
 
 def merge(new: list[dict], path: Path) -> None:
-    """Replace the records of the same (task, variant, protocol, episode seeds) in `path`."""
+    """Replace the records of the same (task, variant, protocol, episode seeds, training
+    steps, environment) in `path`."""
     old = json.loads(path.read_text()) if path.exists() else []
-    key = ("task", "variant", "protocol", "episode_seeds", "train_steps")
+    key = ("task", "variant", "protocol", "episode_seeds", "train_steps", "env")
     fresh = {tuple(r[k] for k in key) for r in new}
     kept = [r for r in old if tuple(r.get(k) for k in key) not in fresh]
     path.parent.mkdir(parents=True, exist_ok=True)

@@ -48,6 +48,9 @@ class TaskSpec:
     position_weight: float = 1.0
     velocity_dims: tuple[int, ...] = ()  # observation dims zeroed where a plan rests (mazes)
     env_kwargs: dict = field(default_factory=dict)  # extra gym.make arguments
+    # AntMaze only: "d4rl" (D4RL's ant and maze, where D4RL's files and ours were
+    # recorded) or "gymnasium-robotics" (where Minari's were); a run records which.
+    environment: str | None = None
 
     def normalize_score(self, episode_return: float) -> float:
         """D4RL normalised score (x100)."""
@@ -67,9 +70,15 @@ def _make_maze2d(spec: TaskSpec) -> gym.Env:
 
 
 def _make_antmaze(spec: TaskSpec) -> gym.Env:
+    assert spec.maze is not None
+    if spec.environment == "gymnasium-robotics":  # where Minari's antmaze data were recorded
+        from stp.envs.gym_antmaze import make_gym_antmaze_env
+
+        return make_gym_antmaze_env(spec.maze, spec.episode_length)
+    if spec.environment not in (None, "d4rl"):
+        raise ValueError(f"unknown AntMaze environment {spec.environment!r}")
     from stp.envs.antmaze import make_antmaze_env
 
-    assert spec.maze is not None
     return make_antmaze_env(spec.maze, spec.episode_length)
 
 
@@ -131,16 +140,16 @@ def _build_registry() -> dict[str, TaskSpec]:
                 train_steps=24_000 if maze == "large" else 6000,
             )
         )
-    for size, gym_size in (("medium", "Medium"), ("large", "Large")):
+    for size in ("medium", "large"):
         for kind in ("play", "diverse"):
             # AntMaze-Large's C is not given in the paper; 30 is kept (see README).
-            # Evaluation: D4RL antmaze-v2's protocol on gymnasium-robotics' AntMaze-v4
-            # (envs/antmaze.py); data: generated the D4RL way (data/generate/antmaze.py).
+            # Evaluation: D4RL's antmaze-v2 environment (envs/antmaze.py); data:
+            # generated the D4RL way under D4RL's physics (data/generate/antmaze.py).
             tasks.append(
                 TaskSpec(
                     name=f"antmaze-{size}-{kind}",
                     domain="antmaze",
-                    env_id=f"AntMaze_{gym_size}-v4",
+                    env_id=f"antmaze-{size}-v2 (D4RL's ant and maze, stp.envs.antmaze)",
                     horizon=40,
                     stride=25,
                     sampling_steps=2,
@@ -167,6 +176,7 @@ def _build_registry() -> dict[str, TaskSpec]:
                     # preset keeps the plain MSE.
                     train_steps=24_000,
                     position_weight=30.0,
+                    environment="d4rl",
                 )
             )
     loco_refs = {

@@ -19,6 +19,7 @@ from stp.tasks import TaskSpec
 if TYPE_CHECKING:
     from stp.data.generate.ant_policy import AntPolicyConfig
     from stp.data.generate.locomotion import BehaviourConfig
+    from stp.envs.maze import MazeLayout
 
 # D4RL's dataset sizes for maze2d (the Minari regeneration used 1M for every maze).
 D4RL_MAZE2D_STEPS = {"umaze": 1_000_000, "medium": 2_000_000, "large": 4_000_000}
@@ -184,19 +185,22 @@ def _generate_antmaze(
     from stp.data.generate.antmaze import collect_antmaze
 
     assert task.maze is not None
+    sac = ant_policy_config or ant_policy.AntPolicyConfig()
     policy_path = ant_policy.ant_policy_path(seed, resolve_data_dir(data_dir))
     # The shipped ant is the default recipe's: a custom one (ant_policy_config) trains.
     install = not train_ant and ant_policy_config is None and not policy_path.is_file()
     if install and ant_policy.install_shipped_ant_policy(seed, policy_path):
         print(
-            f"using the ant policy shipped with stp (seed {seed}, 1M SAC steps of the "
-            f"default recipe), copied to {policy_path}; --train-ant trains one here",
+            f"using the ant policy shipped with stp (seed {seed}, {sac.sac_steps:,} SAC "
+            f"steps of the default recipe), copied to {policy_path}; --train-ant trains "
+            "one here",
             file=sys.stderr,
         )
     if not policy_path.is_file():
         print(
-            f"training the low-level ant policy {policy_path} first (1M SAC steps, about "
-            "2-3 hours on a CPU; interrupt-safe: run the command again to go on)",
+            f"training the low-level ant policy {policy_path} first ({sac.sac_steps:,} SAC "
+            "steps, about 70 min per 500k on a CPU core; interrupt-safe: run the command "
+            "again to go on)",
             file=sys.stderr,
         )
         ant_policy.train_ant_policy(seed, policy_path, ant_policy_config, progress=progress)
@@ -208,13 +212,13 @@ def _generate_antmaze(
         kind,
         num_transitions,
         seed,
-        task.episode_length,
         progress=progress,
     )
     attrs = {
         "task": task.name,
         "seed": seed,
         "generator": f"stp BFS waypoints + SAC ant {policy_path.name} (D4RL antmaze)",
+        "environment": "d4rl",  # recorded in D4RL's AntMaze (stp.envs.antmaze)
         "behaviour_success": success,  # share of episodes reaching their commanded goal
     }
     return write_d4rl(
@@ -331,6 +335,9 @@ def load_training_episodes(
         )
     if maze_paths not in ("goal", "arrivals"):
         raise DatasetError(f"unknown maze_paths {maze_paths!r}; use goal or arrivals")
+    if task.domain == "antmaze":  # positions in the frame of the data's own environment
+        environment = recorded_environment(task, source, path, minari_id)
+        task = dataclasses.replace(task, environment=environment)
     episodes, continuous = _load_episodes(
         task, source, path, data_dir, num_transitions, seed, minari_id
     )
@@ -343,9 +350,9 @@ def load_training_episodes(
     from stp.data.maze_paths import first_arrival_paths, goal_directed_paths
 
     if task.domain == "antmaze":
-        from stp.envs.antmaze import ANTMAZE_LAYOUTS, D4RL_GOAL_RADIUS, mean_goal_xy
+        from stp.envs.antmaze import D4RL_GOAL_RADIUS, mean_goal_xy
 
-        goal_xy = mean_goal_xy(ANTMAZE_LAYOUTS[task.maze or ""])
+        goal_xy = mean_goal_xy(_layout(task))
         return first_arrival_paths(episodes, goal_xy, D4RL_GOAL_RADIUS), episodes
     from stp.envs.maze import D4RL_GOAL_RADIUS, MAZE_LAYOUTS
 
@@ -366,25 +373,45 @@ def relabel_antmaze(task: TaskSpec, episodes: Episodes) -> Episodes:
     of the evaluation goal's expected position, and such a step is terminal.
     """
     from stp.data.generate.antmaze import relabel_rewards
-    from stp.envs.antmaze import ANTMAZE_LAYOUTS
 
     xy = episodes.observations[:, :2]
     ends = np.zeros(episodes.num_transitions, dtype=bool)
     ends[episodes.starts + episodes.lengths - 1] = True
     next_xy = np.where(ends[:, None], xy, np.roll(xy, -1, axis=0))
-    rewards = relabel_rewards(next_xy, ANTMAZE_LAYOUTS[task.maze or ""])
+    rewards = relabel_rewards(next_xy, _layout(task))
     return Episodes.from_flat(
         episodes.observations, episodes.actions, rewards, rewards > 0, ends, episodes.source
     )
 
 
-def _refuse_d4rl_antmaze(task: TaskSpec, path: Path) -> None:
-    raise DatasetError(
-        f"{path}: D4RL's antmaze data were recorded under D4RL's ant physics (timestep "
-        "0.02, gear 30, mirrored maze frame), which gymnasium-robotics' AntMaze does not "
-        f"replay; train on generated data (`stp data generate {task.name}`) or Minari's "
-        "(--data.source minari)"
-    )
+def recorded_environment(
+    task: TaskSpec, source: str, path: Path | None, minari_id: str | None
+) -> str | None:
+    """Which AntMaze the data were recorded in, and so where a run on them is evaluated:
+    Minari's in gymnasium-robotics', D4RL's files and ours in D4RL's. None off AntMaze."""
+    if task.domain != "antmaze":
+        return None
+    minari = minari_id is not None or (source == "minari" and path is None)
+    return "gymnasium-robotics" if minari else "d4rl"
+
+
+def _check_recorded_in_d4rl_antmaze(task: TaskSpec, attrs: dict, path: Path) -> None:
+    """A file of ours records its AntMaze; one from gymnasium-robotics' ant is refused."""
+    if "generator" in attrs and attrs.get("environment") != "d4rl":
+        raise DatasetError(
+            f"{path}: collected in gymnasium-robotics' AntMaze by an earlier stp, not in "
+            f"D4RL's, where {task.name} is evaluated; delete it and run "
+            f"`stp data generate {task.name}`"
+        )
+
+
+def _layout(task: TaskSpec) -> MazeLayout:
+    """The AntMaze task's wall map, in the frame of the environment its data come from."""
+    from stp.envs.layouts import task_layout
+
+    layout = task_layout(task)
+    assert layout is not None, task.name
+    return layout
 
 
 def _load_episodes(
@@ -403,8 +430,8 @@ def _load_episodes(
         check_file_task(task, attrs, str(path))
         if task.domain == "maze2d" and "generator" not in attrs:
             episodes = _to_pointmaze_task(task, episodes, from_d4rl_frame=True)
-        if task.domain == "antmaze" and "generator" not in attrs:
-            _refuse_d4rl_antmaze(task, path)
+        if task.domain == "antmaze":
+            _check_recorded_in_d4rl_antmaze(task, attrs, path)
         return episodes, True
     if minari_id is not None:
         source = "minari"  # a named Minari dataset overrides the source
@@ -417,12 +444,13 @@ def _load_episodes(
                 + f" --seed {seed}"
                 + (f" --data-dir {data_dir}`" if data_dir is not None else "`")
             )
-        check_file_task(task, read_d4rl_attrs(file), str(file))
+        attrs = read_d4rl_attrs(file)
+        check_file_task(task, attrs, str(file))
+        if task.domain == "antmaze":
+            _check_recorded_in_d4rl_antmaze(task, attrs, file)
         return load_d4rl(file), True
     if source == "d4rl":
         file = d4rl_dataset_path(task.d4rl_name, task.d4rl_url)
-        if task.domain == "antmaze":
-            _refuse_d4rl_antmaze(task, file)
         if not file.is_file():
             raise missing_d4rl_file(task, file)
         episodes = load_d4rl(file)

@@ -1,48 +1,44 @@
-"""AntMaze on gymnasium-robotics' AntMaze-v4, evaluated the way D4RL's antmaze-v2 is.
+"""D4RL's AntMaze (antmaze-v2): D4RL's ant among D4RL's maze blocks, in D4RL's frame.
 
-D4RL's antmaze-v2 evaluation starts the ant at cell (1, 1), draws the goal per episode
-at the evaluation cell ((6, 6) on medium, (7, 9) on large) plus D4RL's uniform goal
-noise, ends the episode when the torso comes within 0.5 of the goal or after 1000
-steps, and scores 100 x success. gymnasium-robotics' AntMaze draws random start and
-goal cells with +-1.0 noise, rewards within 0.45 and returns dict observations;
-`AntMazeEnv` restores D4RL's protocol and observes D4RL's 29 dimensions
-(x, y, z, torso quaternion, 8 joint angles = qpos[:15], then qvel[:14]).
-
-The frame and the physics stay gymnasium-robotics' (ant of gymnasium's Ant-v4: timestep
-0.01 x frame skip 5, gear 150; y decreasing with the row), not D4RL's (timestep 0.02,
-gear 30, y growing with the row): data are generated in this environment, and D4RL's
-own antmaze files, recorded under the other physics, are refused by the loader.
+The environment D4RL's antmaze files were recorded in, and where the antmaze-* tasks are
+evaluated (d4rl/locomotion/maze_env.py, ant.py, goal_reaching_env.py):
+- one 4 x 4 x 2 m box per wall cell (i, j), centred at (4j - 4, 4i - 4, 1), so the start
+  cell (1, 1) is the origin and y grows with the row;
+- D4RL's ant (envs/d4rl_ant.py), observed as qpos[:15] + qvel[:14], reset with
+  qpos + U(-0.1, 0.1) and qvel + 0.1 N(0, 1);
+- a goal redrawn at every reset: the goal cell's centre + U(0, 1) + U(0, 0.5) per axis;
+- reward 1 within 0.5 of the goal after the step; with `terminate_on_success`
+  (evaluation) the episode then ends; the ant's own "unhealthy" end is not used.
+Collection (`reset_cell` given) starts at that cell's centre + U(0, 1) per axis, as
+D4RL's `non_zero_reset`. Random draws come from the environment's seeded generator,
+where D4RL used numpy's global one, so episodes repeat for a seed.
+gymnasium-robotics' AntMaze, which Minari's antmaze datasets were recorded in, is
+`stp.envs.gym_antmaze`.
 """
 
 from __future__ import annotations
 
+import hashlib
+import tempfile
+import xml.etree.ElementTree as ET
+from pathlib import Path
+
 import gymnasium as gym
 import numpy as np
 from gymnasium_robotics.envs.maze import maps
-from gymnasium_robotics.envs.maze.ant_maze_v4 import AntMazeEnv as GymAntMazeEnv
 
+from stp.atomic import atomic_write
+from stp.envs.d4rl_ant import ANT_XML, OBS_DIM, make_d4rl_ant
 from stp.envs.maze import MazeLayout
 
-ANT_CELL_SIZE = 4.0  # maze_size_scaling of AntMaze (D4RL's too)
+ANT_CELL_SIZE = 4.0  # maze_size_scaling of D4RL's AntMaze (and gymnasium-robotics')
+WALL_HEIGHT = 2.0  # D4RL's maze_height 0.5 x maze_size_scaling 4
 # The torso's distance at which a plan counts as touching a wall: the legs reach about
 # 0.5 beyond the torso's centre when the ant stands.
 ANT_AGENT_RADIUS = 0.5
 D4RL_GOAL_RADIUS = 0.5
 D4RL_RESET_CELL = (1, 1)
-OBS_DIM = 29
 VELOCITY_DIMS = tuple(range(15, 29))  # qvel[:14] within the 29-dim observation
-
-
-def _layout(name: str, wall_map: list[list], goal_cell: tuple[int, int]) -> MazeLayout:
-    walls = tuple(tuple(1 if c == 1 else 0 for c in row) for row in wall_map)
-    return MazeLayout(name, walls, goal_cell, ANT_CELL_SIZE, ANT_AGENT_RADIUS)
-
-
-# gymnasium-robotics' MEDIUM_MAZE / LARGE_MAZE are D4RL's BIG_MAZE / HARDEST_MAZE.
-ANTMAZE_LAYOUTS: dict[str, MazeLayout] = {
-    "medium": _layout("medium", maps.MEDIUM_MAZE, (6, 6)),
-    "large": _layout("large", maps.LARGE_MAZE, (7, 9)),
-}
 
 # The goal cells D4RL's "play" datasets were collected towards (the G cells of
 # d4rl/locomotion/maze_env.py BIG_MAZE and HARDEST_MAZE), in (row, col).
@@ -50,88 +46,128 @@ PLAY_GOAL_CELLS: dict[str, tuple[tuple[int, int], ...]] = {
     "medium": ((2, 6), (5, 1), (6, 5)),
     "large": ((1, 6), (3, 5), (3, 10), (5, 2), (7, 4), (7, 6), (7, 9)),
 }
+# D4RL's evaluation goal cells (BIG_MAZE_TEST, HARDEST_MAZE_TEST).
+EVALUATION_GOAL_CELLS = {"medium": (6, 6), "large": (7, 9)}
 
 
-def d4rl_goal_noise(rng: np.random.Generator) -> np.ndarray:
-    """D4RL's goal sampler noise, U(0, 1) + U(0, 0.5) per axis, mirrored into this frame.
-
-    D4RL adds it towards +x and +y of its own frame, whose y is this frame's -y.
-    """
-    noise = rng.uniform(0.0, 1.0, 2) + rng.uniform(0.0, 0.5, 2)
-    return noise * np.array([1.0, -1.0])
+def _wall_map(grid: list[list]) -> tuple[tuple[int, ...], ...]:
+    return tuple(tuple(1 if c == 1 else 0 for c in row) for row in grid)
 
 
-def d4rl_start_noise(rng: np.random.Generator) -> np.ndarray:
-    """D4RL's noise on a non-default start cell (`non_zero_reset`): U(0, 1) per axis."""
-    return rng.uniform(0.0, 1.0, 2) * np.array([1.0, -1.0])
+# gymnasium-robotics' MEDIUM_MAZE / LARGE_MAZE are D4RL's BIG_MAZE / HARDEST_MAZE cell for cell.
+ANTMAZE_LAYOUTS: dict[str, MazeLayout] = {
+    maze: MazeLayout(
+        maze, _wall_map(grid), EVALUATION_GOAL_CELLS[maze], ANT_CELL_SIZE, ANT_AGENT_RADIUS,
+        origin_cell=D4RL_RESET_CELL,
+    )
+    for maze, grid in (("medium", maps.MEDIUM_MAZE), ("large", maps.LARGE_MAZE))
+}  # fmt: skip
+
+
+def d4rl_goal_noise(rng: np.random.Generator, layout: MazeLayout) -> np.ndarray:
+    """D4RL's goal sampler noise, U(0, 1) + U(0, 0.5) per axis towards D4RL's +x, +y
+    (in gymnasium-robotics' mirrored frame, its -y)."""
+    return (rng.uniform(0.0, 1.0, 2) + rng.uniform(0.0, 0.5, 2)) * layout.row_axis
+
+
+def d4rl_start_noise(rng: np.random.Generator, layout: MazeLayout) -> np.ndarray:
+    """D4RL's noise on a collection start cell (`non_zero_reset`): U(0, 1) per axis."""
+    return rng.uniform(0.0, 1.0, 2) * layout.row_axis
 
 
 def mean_goal_xy(layout: MazeLayout) -> np.ndarray:
     """The evaluation goal's expected position: its cell centre plus the mean noise."""
-    return layout.goal_xy + np.array([0.75, -0.75])
+    return layout.goal_xy + 0.75 * layout.row_axis
 
 
-class AntMazeEnv(gym.Wrapper):
-    """AntMaze with D4RL antmaze-v2's start, goal, goal radius and 29-dim observations.
+def maze_xml(layout: MazeLayout) -> Path:
+    """D4RL's ant XML with `layout`'s wall blocks, written once into the temp directory
+    (MuJoCo and Ant-v5 load models from files)."""
+    tree = ET.parse(ANT_XML)
+    worldbody = tree.find("worldbody")
+    assert worldbody is not None
+    half = ANT_CELL_SIZE / 2
+    for row, col in np.argwhere(layout.walls):
+        x, y = layout.cell_center(np.array((row, col)))
+        ET.SubElement(
+            worldbody,
+            "geom",
+            name=f"block_{row}_{col}",
+            type="box",
+            pos=f"{x:g} {y:g} {WALL_HEIGHT / 2:g}",
+            size=f"{half:g} {half:g} {WALL_HEIGHT / 2:g}",
+            contype="1",
+            conaffinity="1",
+            rgba="0.7 0.5 0.3 1.0",
+        )
+    text = ET.tostring(tree.getroot(), encoding="unicode")
+    digest = hashlib.sha256(text.encode()).hexdigest()[:12]
+    path = Path(tempfile.gettempdir()) / f"stp-d4rl-antmaze-{layout.name}-{digest}.xml"
+    if not path.is_file():
+        atomic_write(path, lambda tmp: Path(tmp).write_text(text))
+    return path
 
-    reset() starts at cell (1, 1) with the goal at the evaluation cell; the options
-    `reset_cell` and `goal_cell` choose others (data collection), a chosen start cell
-    getting D4RL's start noise. As in D4RL's ant, qpos gets U(-0.1, 0.1) and qvel
-    N(0, 0.1^2) noise. Reward: 1.0 within 0.5 of the goal. With `terminate_on_success`
-    (evaluation) the episode then ends; without it (collection) it goes on.
+
+class AntMazeEnv(gym.Env):
+    """D4RL antmaze-v2: D4RL's ant, maze, start, goal noise, reward and end (module doc).
+
+    reset() starts at cell (1, 1) with the goal drawn at the evaluation cell; the options
+    `reset_cell` and `goal_cell` choose others (data collection). info carries the goal.
     """
 
+    metadata = {"render_modes": []}  # noqa: RUF012
+
     def __init__(self, layout: MazeLayout, terminate_on_success: bool = True):
-        env = GymAntMazeEnv(
-            maze_map=[list(row) for row in layout.wall_map],
-            continuing_task=True,
-            reset_target=True,  # the goal stays where it is; this wrapper decides the end
-        )
-        env.position_noise_range = 0.0  # D4RL's noise is drawn here instead
-        super().__init__(env)
+        if layout.origin_cell is None:
+            raise ValueError(f"{layout.name}: D4RL's AntMaze needs a layout in D4RL's frame")
         self.layout = layout
         self.terminate_on_success = terminate_on_success
+        self.ant = make_d4rl_ant(maze_xml(layout), terminate_when_unhealthy=False)
         self.observation_space = gym.spaces.Box(-np.inf, np.inf, (OBS_DIM,), np.float64)
-        self.goal = layout.goal_xy
+        self.action_space = self.ant.action_space
+        self.goal = mean_goal_xy(layout)
+
+    @property
+    def data(self):
+        """MuJoCo's state (qpos, qvel) of the ant."""
+        return self.ant.unwrapped.data  # type: ignore[attr-defined]
+
+    def set_state(self, qpos: np.ndarray, qvel: np.ndarray) -> None:
+        self.ant.unwrapped.set_state(qpos, qvel)  # type: ignore[attr-defined]
 
     def _observation(self) -> np.ndarray:
-        data = self.env.unwrapped.data
-        return np.concatenate([data.qpos[:15], data.qvel[:14]]).astype(np.float64)
+        return np.concatenate([self.data.qpos[:15], self.data.qvel[:14]]).astype(np.float64)
 
     def reset(self, *, seed: int | None = None, options: dict | None = None):
+        super().reset(seed=seed)
         options = options or {}
-        goal_cell = tuple(options.get("goal_cell", self.layout.goal_cell))
+        # Ant-v5's reset is D4RL's: qpos + U(-0.1, 0.1) on all 15, qvel + 0.1 N(0, 1).
+        self.ant.reset(seed=int(self.np_random.integers(2**31)))
+        rng = self.np_random
+        goal_cell = np.array(options.get("goal_cell", self.layout.goal_cell))
+        goal = self.layout.cell_center(goal_cell) + d4rl_goal_noise(rng, self.layout)
+        self.goal = np.maximum(goal, 0.0)  # D4RL's max(., 0); a no-op on free cells
         reset_cell = options.get("reset_cell")
-        cells = {"goal_cell": np.array(goal_cell)}
         if reset_cell is not None:
-            cells["reset_cell"] = np.array(reset_cell)
-        else:
-            cells["reset_cell"] = np.array(D4RL_RESET_CELL)
-        self.env.reset(seed=seed, options=cells)
-        maze_env = self.env.unwrapped
-        rng = maze_env.np_random
-        self.goal = self.layout.cell_center(np.array(goal_cell)) + d4rl_goal_noise(rng)
-        maze_env.goal = self.goal.copy()
-        maze_env.update_target_site_pos()
-        ant = maze_env.ant_env
-        qpos = ant.init_qpos + rng.uniform(-0.1, 0.1, ant.model.nq)
-        qvel = ant.init_qvel + rng.normal(0.0, 0.1, ant.model.nv)
-        start = self.layout.cell_center(cells["reset_cell"])
-        if reset_cell is not None:
-            start = start + d4rl_start_noise(rng)
-        qpos[:2] = start + qpos[:2] - ant.init_qpos[:2]  # the U(-0.1, 0.1) jitter kept
-        ant.set_state(qpos, qvel)
+            start = self.layout.cell_center(np.array(reset_cell))
+            start = np.maximum(start + d4rl_start_noise(rng, self.layout), 0.0)
+            qpos, qvel = self.data.qpos.copy(), self.data.qvel.copy()
+            qpos[:2] = start  # D4RL replaces x, y (their U(-0.1, 0.1) jitter with it)
+            self.set_state(qpos, qvel)
         return self._observation(), {"goal": self.goal.copy()}
 
     def step(self, action):
-        _, _, _, truncated, info = self.env.step(action)
+        self.ant.step(action)
         obs = self._observation()
         success = bool(np.linalg.norm(obs[:2] - self.goal) <= D4RL_GOAL_RADIUS)
-        info = {**info, "success": success, "goal": self.goal.copy()}
-        return obs, float(success), success and self.terminate_on_success, truncated, info
+        info = {"success": success, "goal": self.goal.copy()}
+        return obs, float(success), success and self.terminate_on_success, False, info
+
+    def close(self) -> None:
+        self.ant.close()
 
 
 def make_antmaze_env(maze: str, episode_length: int, terminate_on_success: bool = True) -> gym.Env:
-    """AntMaze evaluation environment for `maze` ("medium" or "large")."""
+    """D4RL's AntMaze evaluation environment for `maze` ("medium" or "large")."""
     env = AntMazeEnv(ANTMAZE_LAYOUTS[maze], terminate_on_success)
     return gym.wrappers.TimeLimit(env, max_episode_steps=episode_length)

@@ -31,11 +31,13 @@ SEGMENT_POINTS = 4
 
 @dataclass(frozen=True)
 class MazeLayout:
-    """A maze's wall map (1 = wall) and D4RL evaluation goal cell, in gymnasium-robotics' frame.
+    """A maze's wall map (1 = wall) and D4RL evaluation goal cell, in its environment's frame.
 
-    Cell (row, col) has its centre at x = (col + 0.5 - W/2) s, y = (H/2 - 0.5 - row) s
-    for cells of size s (1 in PointMaze, 4 in AntMaze), exactly as
-    `gymnasium_robotics.envs.maze.maze_v4.Maze.cell_rowcol_to_xy`.
+    gymnasium-robotics' frame (`origin_cell` None): cell (row, col) has its centre at
+    x = (col + 0.5 - W/2) s, y = (H/2 - 0.5 - row) s for cells of size s (1 in PointMaze,
+    4 in AntMaze), exactly as `gymnasium_robotics.envs.maze.maze_v4.Maze.cell_rowcol_to_xy`.
+    D4RL's AntMaze frame (`origin_cell` set): x = (col - c0) s, y = (row - r0) s, the
+    origin at the centre of cell (r0, c0), y growing with the row (d4rl/locomotion/maze_env.py).
     """
 
     name: str
@@ -43,6 +45,7 @@ class MazeLayout:
     goal_cell: tuple[int, int]
     cell_size: float = 1.0  # side of one cell (maze_size_scaling)
     agent_radius: float = AGENT_RADIUS  # the feasibility check's disc around the agent's xy
+    origin_cell: tuple[int, int] | None = None  # D4RL's frame: the cell centred at (0, 0)
 
     @cached_property
     def walls(self) -> np.ndarray:
@@ -57,18 +60,31 @@ class MazeLayout:
     def cols(self) -> int:
         return self.walls.shape[1]
 
+    @property
+    def row_axis(self) -> np.ndarray:
+        """(2,) xy direction of a growing row and column: D4RL's "+x, +y" in this frame."""
+        return np.array([1.0, 1.0 if self.origin_cell is not None else -1.0])
+
     def cell_center(self, cells: np.ndarray) -> np.ndarray:
         """(..., 2) integer (row, col) -> (..., 2) xy of the cell centres."""
         cells = np.asarray(cells, dtype=np.float64)
-        x = cells[..., 1] + 0.5 - self.cols / 2
-        y = self.rows / 2 - 0.5 - cells[..., 0]
+        if self.origin_cell is not None:
+            x = cells[..., 1] - self.origin_cell[1]
+            y = cells[..., 0] - self.origin_cell[0]
+        else:
+            x = cells[..., 1] + 0.5 - self.cols / 2
+            y = self.rows / 2 - 0.5 - cells[..., 0]
         return np.stack([x, y], axis=-1) * self.cell_size
 
     def xy_to_cell(self, xy: np.ndarray) -> np.ndarray:
         """(..., 2) xy -> (..., 2) integer (row, col); may fall outside the map."""
         xy = np.asarray(xy, dtype=np.float64) / self.cell_size
-        row = np.floor(self.rows / 2 - xy[..., 1]).astype(np.int64)
-        col = np.floor(xy[..., 0] + self.cols / 2).astype(np.int64)
+        if self.origin_cell is not None:
+            row = np.floor(xy[..., 1] + self.origin_cell[0] + 0.5).astype(np.int64)
+            col = np.floor(xy[..., 0] + self.origin_cell[1] + 0.5).astype(np.int64)
+        else:
+            row = np.floor(self.rows / 2 - xy[..., 1]).astype(np.int64)
+            col = np.floor(xy[..., 0] + self.cols / 2).astype(np.int64)
         return np.stack([row, col], axis=-1)
 
     def in_wall(self, xy: np.ndarray) -> np.ndarray:
@@ -90,8 +106,17 @@ class MazeLayout:
 
     def extent(self) -> tuple[float, float, float, float]:
         """(left, right, bottom, top) of the whole map in xy, for plotting."""
-        half_w, half_h = self.cols / 2 * self.cell_size, self.rows / 2 * self.cell_size
-        return (-half_w, half_w, -half_h, half_h)
+        # The centres of cell (0, 0) and of the cell past the last corner, moved half a
+        # cell back onto the map's edge.
+        first, past = self.cell_center(np.array([(0, 0), (self.rows, self.cols)]))
+        half = self.cell_size / 2 * self.row_axis
+        (left, first_y), (right, past_y) = first - half, past - half
+        return (left, right, min(first_y, past_y), max(first_y, past_y))
+
+    @property
+    def image_origin(self) -> str:
+        """matplotlib's `origin` that draws the wall map's row 0 where its cells lie."""
+        return "lower" if self.origin_cell is not None else "upper"
 
 
 def _layout(name: str, wall_map: list[list[int]], goal_cell: tuple[int, int]) -> MazeLayout:

@@ -21,7 +21,7 @@ def draw_walls(ax: plt.Axes, layout: MazeLayout) -> None:
         layout.walls,
         cmap="Greys",
         extent=layout.extent(),
-        origin="upper",
+        origin=layout.image_origin,
         vmin=0,
         vmax=1.5,
         interpolation="nearest",

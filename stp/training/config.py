@@ -10,9 +10,10 @@ from typing import Literal
 
 import tyro
 
+from stp.data.sources import recorded_environment
 from stp.models.config import ModelConfig, model_preset
 from stp.objectives.shortcut import ShortcutObjectiveConfig
-from stp.tasks import get_task
+from stp.tasks import TaskSpec, get_task
 
 
 @dataclass
@@ -56,6 +57,10 @@ class TrainConfig:
     data: DataConfig = field(default_factory=DataConfig)
     # Network sizes; filled from `preset` by the trainer and saved with the run.
     model: tyro.conf.Suppress[ModelConfig | None] = None
+    # AntMaze: the environment the data were recorded in, and so the one the run is
+    # evaluated in ("gymnasium-robotics" for Minari's datasets, else "d4rl"); filled by
+    # the trainer and saved with the run.
+    environment: tyro.conf.Suppress[str | None] = None
 
     def __post_init__(self) -> None:
         checks = {
@@ -114,8 +119,11 @@ def resolve_config(config: TrainConfig) -> TrainConfig:
     discount, reward_shift = task.discount, task.reward_shift
     if task.domain == "maze2d" and config.data.maze_paths == "arrivals":
         discount, reward_shift = 0.99, 0.0  # the sparse-reward target of those episodes
+    data = config.data
+    environment = recorded_environment(task, data.source, data.path, data.minari_id)
     return dataclasses.replace(
         config,
+        environment=environment,
         steps=config.steps if config.steps is not None else task.train_steps,
         horizon=task.horizon if config.horizon is None else config.horizon,
         stride=task.stride if config.stride is None else config.stride,
@@ -125,6 +133,14 @@ def resolve_config(config: TrainConfig) -> TrainConfig:
         objective=dataclasses.replace(config.objective, position_weight=weight),
         run_dir=config.run_dir or Path("runs") / f"{config.task}-{config.preset}-seed{config.seed}",
     )
+
+
+def run_task(config: TrainConfig) -> TaskSpec:
+    """The task as a (resolved) run uses it: AntMaze in the environment its data come from."""
+    task = get_task(config.task)
+    if task.domain == "antmaze":
+        task = dataclasses.replace(task, environment=config.environment)
+    return task
 
 
 def is_resolved(config: TrainConfig) -> bool:

@@ -13,9 +13,15 @@ import torch
 from stp.data.windows import Normalizer
 from stp.device import resolve_device
 from stp.models.networks import STPNetworks
-from stp.tasks import TaskSpec, get_task
+from stp.tasks import TaskSpec
 from stp.training.checkpoint import CheckpointError, load_checkpoint
-from stp.training.config import TrainConfig, config_from_dict, config_to_dict, is_resolved
+from stp.training.config import (
+    TrainConfig,
+    config_from_dict,
+    config_to_dict,
+    is_resolved,
+    run_task,
+)
 
 
 @dataclass(frozen=True)
@@ -120,7 +126,7 @@ def load_run(run_dir: Path, device: str | torch.device = "cpu") -> TrainedRun:
     payload = load_checkpoint(paths.last)
     check_config_matches(paths, config, payload)
     meta = payload["meta"]
-    task = get_task(meta["task"])
+    task = run_task(config)
     networks = STPNetworks(
         meta["obs_dim"],
         meta["action_dim"],

@@ -40,7 +40,7 @@ from stp.models.networks import STPNetworks
 from stp.objectives.critic import critic_loss
 from stp.objectives.inverse_dynamics import inverse_dynamics_loss
 from stp.objectives.shortcut import shortcut_loss, shortcut_targets, state_weights
-from stp.tasks import TaskSpec, get_task
+from stp.tasks import TaskSpec
 from stp.training.checkpoint import (
     CheckpointError,
     check_compatible,
@@ -53,6 +53,7 @@ from stp.training.config import (
     config_to_dict,
     is_resolved,
     resolve_config,
+    run_task,
 )
 from stp.training.distributed import Ranks, process_group, rank_seed
 from stp.training.replicas import Replicas
@@ -102,7 +103,7 @@ def train(
     """
     if not is_resolved(config):
         config = resolve_config(config)
-    task = get_task(config.task)
+    task = run_task(config)
     paths = RunPaths(Path(config.run_dir))  # type: ignore[arg-type]
     with process_group(device) as ranks, ExitStack() as held:
         check_bf16(bf16, ranks.device)

@@ -11,7 +11,6 @@ import numpy as np
 import pytest
 
 from stp.data.d4rl import read_d4rl_arrays
-from stp.data.episodes import DatasetError
 from stp.data.generate.ant_policy import (
     AntPolicyConfig,
     ant_policy_path,
@@ -26,6 +25,7 @@ from stp.data.generate.antmaze import (
 )
 from stp.data.sources import generate_dataset, load_task_episodes, load_training_episodes
 from stp.envs.antmaze import ANTMAZE_LAYOUTS, PLAY_GOAL_CELLS, mean_goal_xy
+from stp.envs.gym_antmaze import GYM_ANTMAZE_LAYOUTS
 from stp.tasks import get_task
 
 TINY_SAC = AntPolicyConfig(sac_steps=200, learning_starts=100, checkpoint_every=100)
@@ -95,7 +95,7 @@ def test_a_missing_ant_is_installed_from_the_shipped_one_and_train_ant_trains(
 def test_the_shipped_ant_is_the_default_recipes_full_run():
     from stp.data.generate.ant_policy import SHIPPED_DIR, AntPolicyRecord
 
-    path = SHIPPED_DIR / "ant-direction-sac-seed0.zip"
+    path = SHIPPED_DIR / ant_policy_path(0, Path()).name
     if not path.is_file():
         pytest.skip("no ant policy shipped in this checkout")
     record = AntPolicyRecord(**json.loads(path.with_suffix(".json").read_text()))
@@ -137,8 +137,11 @@ def test_collected_file_has_d4rl_layout_and_rewards_at_the_evaluation_goal(ant_d
     assert arrays["actions"].shape == (1200, 8)
     for key in ("infos/goal", "infos/qpos", "infos/qvel", "next_observations"):
         assert key in arrays
-    np.testing.assert_allclose(arrays["observations"][:, :15], arrays["infos/qpos"][:, :15])
+    # As in D4RL's files: infos/qpos, infos/qvel are the state after the step.
+    np.testing.assert_array_equal(arrays["next_observations"][:, :15], arrays["infos/qpos"])
+    np.testing.assert_array_equal(arrays["next_observations"][:, 15:], arrays["infos/qvel"])
     assert attrs["task"] == task.name and 0.0 <= attrs["behaviour_success"] <= 1.0
+    assert attrs["environment"] == "d4rl"
     distance = np.linalg.norm(
         arrays["next_observations"][:, :2] - mean_goal_xy(ANTMAZE_LAYOUTS["medium"]), axis=1
     )
@@ -166,23 +169,12 @@ def test_episodes_stay_whole_within_each_environment_stream(ant_data_dir: Path):
     assert arrays["timeouts"][199] and arrays["timeouts"][399]  # each stream's cut end
 
 
-def test_d4rl_antmaze_files_are_refused_in_one_line(tmp_path: Path):
-    from stp.data.d4rl import write_d4rl
-
-    n = 50
-    path = write_d4rl(
-        tmp_path / "antmaze-medium-play-v2.hdf5",
-        {
-            "observations": np.zeros((n, 29), np.float32),
-            "actions": np.zeros((n, 8), np.float32),
-            "rewards": np.zeros(n, np.float32),
-            "terminals": np.zeros(n, bool),
-            "timeouts": np.zeros(n, bool),
-        },
-    )
-    with pytest.raises(DatasetError, match="D4RL's ant physics") as error:
-        load_task_episodes(get_task("antmaze-medium-play"), path=path)
-    assert "\n" not in str(error.value) and str(path) in str(error.value)
+def test_collection_episodes_are_1001_transitions_as_d4rl(ant_data_dir: Path):
+    policy = load_ant_policy(ant_policy_path(0, ant_data_dir))
+    arrays, _ = collect_antmaze(policy, "medium", "play", 2100, 0, num_envs=1, progress=False)
+    # A new episode starts where the next observation is not the following step's.
+    restarts = np.any(arrays["next_observations"][:-1] != arrays["observations"][1:], axis=1)
+    assert np.flatnonzero(restarts).tolist() == [1000, 2001]
 
 
 def test_minari_antmaze_reads_as_d4rl_layout_relabelled_at_the_evaluation_goal(
@@ -201,7 +193,7 @@ def test_minari_antmaze_reads_as_d4rl_layout_relabelled_at_the_evaluation_goal(
     gym.register_envs(gymnasium_robotics)
     env = gym.make("AntMaze_Medium_Diverse_GR-v4", continuing_task=True, max_episode_steps=40)
     collector = minari.DataCollector(env, data_format="hdf5")
-    layout = ANTMAZE_LAYOUTS["medium"]
+    layout = GYM_ANTMAZE_LAYOUTS["medium"]  # Minari's data are in gymnasium-robotics' frame
     starts = []  # each episode's first observation
     for episode in range(2):
         starts.append(collector.reset(seed=episode)[0])

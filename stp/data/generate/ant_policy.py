@@ -39,11 +39,10 @@ if TYPE_CHECKING:
 class AntPolicyConfig:
     """How the direction-following ant is trained."""
 
-    # Environment steps. OGBench trains its ant 400k steps, but its ant (D4RL's physics)
-    # steps at 10 Hz; here the ant steps at 20 Hz and must cover the 40 m from AntMaze-
-    # Medium's start to its goal within a 1000-step episode: after 225k steps it moved
-    # 0.5 m/s along the command, too slow for that (benchmarks/RESULTS.md, AntMaze).
-    sac_steps: int = 1_000_000
+    # Environment steps. OGBench trains its ant (D4RL's physics, 10 Hz) 400k steps.
+    # (Gymnasium's ant, at 20 Hz, had moved 0.5 m/s along the command after 225k steps,
+    # too slow to cross AntMaze-Medium in 1000 steps; its shipped policy had 1M.)
+    sac_steps: int = 500_000
     train_freq: int = 2  # environment steps per SAC gradient step
     learning_starts: int = 10_000  # uniformly random steps before SAC updates (RL Zoo value)
     checkpoint_every: int = 25_000  # steps between saves of the unfinished run (resumable)
@@ -62,7 +61,7 @@ class AntPolicyRecord:
 
 
 def ant_policy_path(seed: int, data_dir: Path) -> Path:
-    return data_dir / "behaviour" / f"ant-direction-sac-seed{seed}.zip"
+    return data_dir / "behaviour" / f"ant-direction-d4rl-sac-seed{seed}.zip"
 
 
 # Policies trained here with AntPolicyConfig's defaults and shipped with the package

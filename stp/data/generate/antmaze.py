@@ -1,6 +1,7 @@
-"""AntMaze data made the way D4RL made antmaze-v2's (its generate_ant_maze_datasets.py).
+"""AntMaze data made the way D4RL made antmaze-v2's (its generate_ant_maze_datasets.py),
+in D4RL's AntMaze (envs/antmaze.py) with an ant of D4RL's physics.
 
-Each 1000-step episode starts in a random free cell (with D4RL's start noise) and
+Each 1001-step episode starts in a random free cell (with D4RL's start noise) and
 commands one goal: for "play" one of D4RL's hand-picked goal cells, for "diverse" any
 free cell. At every step the next cell of a breadth-first-search path to the goal cell
 is the waypoint (its centre plus D4RL's U(0, 1) jitter, the goal itself in the goal's
@@ -8,7 +9,10 @@ cell), and the low-level ant (data/generate/ant_policy.py) walks towards it; its
 action gets N(0, 0.2^2) noise, clipped to [-1, 1], as D4RL's `--noisy` collection did.
 The episode does not end at the goal. Afterwards rewards and terminals are relabelled
 against the evaluation goal: 1 (and terminal) where the next position is within 0.5 of
-the evaluation goal's expected position.
+the evaluation goal's expected position. As in D4RL's files, `infos/qpos` and
+`infos/qvel` are the state after the step, and the stored float32 action is the one
+executed. One deliberate difference: the waypoint comes from the cell the ant is in;
+D4RL's lookup int(1 + y / 4) places the ant half a cell ahead of where it is.
 """
 
 from __future__ import annotations
@@ -34,6 +38,7 @@ if TYPE_CHECKING:
     from stable_baselines3 import SAC
 
 ACTION_NOISE = 0.2  # D4RL's --noisy collection
+COLLECTION_EPISODE_STEPS = 1001  # D4RL's script: a timeout once ts reaches 1000, counted from 0
 WAYPOINT_JITTER = 1.0  # D4RL's _rowcol_to_xy(add_random_noise=True): U(0, 0.25 x 4) per axis
 _NEIGHBOURS = ((1, 0), (-1, 0), (0, 1), (0, -1))
 
@@ -61,7 +66,7 @@ class BFSWaypoints:
         nxt = min(options, key=lambda c: dist[c])
         if nxt == goal_cell:
             return goal_xy
-        jitter = self.rng.uniform(0.0, WAYPOINT_JITTER, 2) * np.array([1.0, -1.0])
+        jitter = self.rng.uniform(0.0, WAYPOINT_JITTER, 2) * self.layout.row_axis
         return self.layout.cell_center(np.array(nxt)) + jitter
 
     def _free(self, row: int, col: int) -> bool:
@@ -119,7 +124,7 @@ def collect_antmaze(
     kind: str,
     num_transitions: int,
     seed: int,
-    episode_length: int = 1000,
+    episode_length: int = COLLECTION_EPISODE_STEPS,
     num_envs: int = 16,
     progress: bool = True,
 ) -> tuple[dict[str, np.ndarray], float]:
@@ -159,10 +164,10 @@ def collect_antmaze(
     bar = tqdm(total=per_env * num_envs, desc=desc, disable=not progress)
     for _ in range(per_env):
         actions = noisy_actions(policy, navigators, obs, goals, envs, ACTION_NOISE, rng)
+        actions = actions.astype(np.float32)  # stored as float32: step with exactly that
         for i, env in enumerate(envs):
-            data = env.unwrapped.data
-            qpos, qvel = data.qpos.copy(), data.qvel.copy()
             next_obs, _, _, _, _ = env.step(actions[i])
+            qpos, qvel = env.data.qpos.copy(), env.data.qvel.copy()  # after the step, as D4RL
             values = (obs[i].copy(), actions[i], next_obs, env.goal.copy(), qpos, qvel)
             for key, value in zip(keys, values, strict=True):
                 streams[i][key].append(np.asarray(value, dtype=np.float32))
