@@ -72,6 +72,9 @@ VARIANTS: dict[str, PlannerConfig] = {
     "stp-psi-prefix": PlannerConfig(feasibility_mode="prefix"),
     "stp-k1": PlannerConfig(sampling_steps=1),
     "stp-k2": PlannerConfig(sampling_steps=2),
+    "stp-k4": PlannerConfig(sampling_steps=4),
+    "stp-k8": PlannerConfig(sampling_steps=8),
+    "stp-c1": PlannerConfig(candidates=1),  # one plan, no choice: what the critic adds
     "stp-k1-no-warm-start": PlannerConfig(sampling_steps=1, warm_start=False),
     "stp-k2-no-warm-start": PlannerConfig(sampling_steps=2, warm_start=False),
     "stp-arrivals": PlannerConfig(),

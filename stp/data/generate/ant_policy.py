@@ -39,10 +39,10 @@ if TYPE_CHECKING:
 class AntPolicyConfig:
     """How the direction-following ant is trained."""
 
-    # Environment steps. OGBench trains its ant (D4RL's physics, 10 Hz) 400k steps.
-    # (Gymnasium's ant, at 20 Hz, had moved 0.5 m/s along the command after 225k steps,
-    # too slow to cross AntMaze-Medium in 1000 steps; its shipped policy had 1M.)
-    sac_steps: int = 500_000
+    # Environment steps (OGBench: 400k). Waypoint following on the evaluation tasks with
+    # D4RL's action noise, 30 episodes per maze (medium / large): 90 / 90% after 100k
+    # steps, 100 / 97% after 125k (benchmarks/RESULTS.md, AntMaze).
+    sac_steps: int = 150_000
     train_freq: int = 2  # environment steps per SAC gradient step
     learning_starts: int = 10_000  # uniformly random steps before SAC updates (RL Zoo value)
     checkpoint_every: int = 25_000  # steps between saves of the unfinished run (resumable)
