@@ -24,9 +24,9 @@ class Generate:
     Maze2D: D4RL's waypoint controller. Locomotion: a SAC behaviour policy stopped at
     --target-score ("medium", collected by it; "medium-replay", its replay
     buffer); the policy is trained once per robot and seed and saved under behaviour/.
-    AntMaze: breadth-first-search waypoints followed by a direction-following SAC ant,
-    stp's shipped one for seed 0, else trained once per seed (1M steps, 2-3 hours on a
-    CPU) and saved there too.
+    AntMaze: in D4RL's AntMaze, breadth-first-search waypoints followed by a
+    direction-following SAC ant of D4RL's physics, stp's shipped one for seed 0, else
+    trained once per seed (150k steps, about 20 minutes on a CPU core) and saved there too.
     """
 
     task: tyro.conf.Positional[str]  # task name, e.g. maze2d-umaze or hopper-medium

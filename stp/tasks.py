@@ -170,10 +170,10 @@ def _build_registry() -> dict[str, TaskSpec]:
                     absorbing_end=True,
                     relative_xy=True,
                     velocity_dims=tuple(range(15, 29)),  # qvel in D4RL's 29-dim layout
-                    # The cpu preset's small DiT learns plans the ant can follow only with
-                    # x, y weighted 30 : 1 and 24k steps (plain MSE at 6k: 0 on medium-play;
-                    # these: 37.3 +- 11.6 over 3 seeds; benchmarks/RESULTS.md); the paper
-                    # preset keeps the plain MSE.
+                    # The cpu preset's small DiT learned plans the ant could follow only
+                    # with x, y weighted 30 : 1 and 24k steps (measured in gymnasium-
+                    # robotics' AntMaze, benchmarks/RESULTS.md); the paper preset keeps
+                    # the plain MSE.
                     train_steps=24_000,
                     position_weight=30.0,
                     environment="d4rl",

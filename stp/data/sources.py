@@ -199,7 +199,7 @@ def _generate_antmaze(
     if not policy_path.is_file():
         print(
             f"training the low-level ant policy {policy_path} first ({sac.sac_steps:,} SAC "
-            "steps, about 70 min per 500k on a CPU core; interrupt-safe: run the command "
+            "steps, about 20 min per 150k on a CPU core; interrupt-safe: run the command "
             "again to go on)",
             file=sys.stderr,
         )

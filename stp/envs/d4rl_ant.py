@@ -42,7 +42,7 @@ class D4RLActions(gym.ActionWrapper):
 
 
 def make_d4rl_ant(xml_file: Path = ANT_XML, terminate_when_unhealthy: bool = True) -> gym.Env:
-    """D4RL's ant (optionally inside a maze written by `stp.envs.d4rl_antmaze`), no time
+    """D4RL's ant (optionally inside a maze written by `stp.envs.antmaze.maze_xml`), no time
     limit, rewarded as Ant-v5 (callers replace the reward with their own).
 
     `terminate_when_unhealthy` ends an episode when the torso leaves z in [0.2, 1.0], the

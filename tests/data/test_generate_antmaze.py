@@ -115,6 +115,19 @@ def test_waypoints_follow_a_shortest_grid_path():
     assert np.array_equal(navigator.waypoint(goal_xy + 0.3, goal_cell, goal_xy), goal_xy)
 
 
+def test_the_controller_places_the_ant_as_d4rl_does():
+    """D4RL's `_xy_to_rowcol`: int(1 + max(y, 1e-4) / 4), int(1 + max(x, 1e-4) / 4)."""
+    navigator = BFSWaypoints(ANTMAZE_LAYOUTS["medium"], np.random.default_rng(0))
+    rng = np.random.default_rng(1)
+    for x, y in rng.uniform(-2.0, 26.0, (200, 2)):
+        expected = (int(1 + max(y, 1e-4) / 4), int(1 + max(x, 1e-4) / 4))
+        assert navigator.controller_cell(np.array([x, y])) == expected
+    # From the centre of cell (5, 6) to half a cell past it, the ant counts as in (5, 6).
+    assert navigator.controller_cell(np.array([20.0, 16.0])) == (5, 6)
+    assert navigator.controller_cell(np.array([20.0, 19.9])) == (5, 6)
+    assert navigator.controller_cell(np.array([20.0, 20.0])) == (6, 6)
+
+
 def test_play_goals_are_d4rl_hand_picked_cells_and_diverse_any_free_cell():
     assert goal_cells("medium", "play") == list(PLAY_GOAL_CELLS["medium"])
     assert len(goal_cells("large", "diverse")) == int((~ANTMAZE_LAYOUTS["large"].walls).sum())

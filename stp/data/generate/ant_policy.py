@@ -39,9 +39,10 @@ if TYPE_CHECKING:
 class AntPolicyConfig:
     """How the direction-following ant is trained."""
 
-    # Environment steps (OGBench: 400k). Waypoint following on the evaluation tasks with
-    # D4RL's action noise, 30 episodes per maze (medium / large): 90 / 90% after 100k
-    # steps, 100 / 97% after 125k (benchmarks/RESULTS.md, AntMaze).
+    # Environment steps (OGBench: 400k). The ant walking BFS waypoints of the cell it is in
+    # to the evaluation goal with D4RL's action noise, 30 episodes per maze (medium /
+    # large): 90 / 90% after 100k steps, 100 / 97% after 125k; after 150k, 50 episodes:
+    # 100 / 90% (with D4RL's own controller, data/generate/antmaze.py: 88 / 86%).
     sac_steps: int = 150_000
     train_freq: int = 2  # environment steps per SAC gradient step
     learning_starts: int = 10_000  # uniformly random steps before SAC updates (RL Zoo value)

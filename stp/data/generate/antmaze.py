@@ -11,8 +11,7 @@ The episode does not end at the goal. Afterwards rewards and terminals are relab
 against the evaluation goal: 1 (and terminal) where the next position is within 0.5 of
 the evaluation goal's expected position. As in D4RL's files, `infos/qpos` and
 `infos/qvel` are the state after the step, and the stored float32 action is the one
-executed. One deliberate difference: the waypoint comes from the cell the ant is in;
-D4RL's lookup int(1 + y / 4) places the ant half a cell ahead of where it is.
+executed.
 """
 
 from __future__ import annotations
@@ -44,19 +43,35 @@ _NEIGHBOURS = ((1, 0), (-1, 0), (0, 1), (0, -1))
 
 
 class BFSWaypoints:
-    """D4RL's navigation policy: head for the next cell of a shortest grid path."""
+    """D4RL's navigation policy: head for the next cell of a shortest grid path, from the
+    cell D4RL's controller places the ant in (`controller_cell`)."""
 
     def __init__(self, layout: MazeLayout, rng: np.random.Generator):
+        if layout.origin_cell is None:
+            raise ValueError(f"{layout.name}: D4RL's waypoints need a layout in D4RL's frame")
         self.layout = layout
         self.rng = rng
         self._distances: dict[tuple[int, int], np.ndarray] = {}
+
+    def controller_cell(self, xy: np.ndarray) -> tuple[int, int]:
+        """D4RL's `_xy_to_rowcol`: (int(r0 + max(y, 1e-4) / s), int(c0 + max(x, 1e-4) / s)),
+        which truncates where rounding was meant, so the ant counts as in a cell from that
+        cell's centre to half a cell past it. It keeps the ant heading for a cell's centre
+        until it is there: through a dead-end corridor's last cell (medium's evaluation
+        goal) it walks to the centre before it turns (measured: medium-play holds 23
+        goal-reaching paths, 182 steps in all, with the true cell; 156 paths, 30.9k steps,
+        with this)."""
+        assert self.layout.origin_cell is not None
+        r0, c0 = self.layout.origin_cell
+        x, y = (max(float(v), 1e-4) / self.layout.cell_size for v in xy)
+        return int(r0 + y), int(c0 + x)
 
     def waypoint(self, xy: np.ndarray, goal_cell: tuple[int, int], goal_xy: np.ndarray):
         """The point the ant walks towards from `xy` on its way to `goal_cell`."""
         if goal_cell not in self._distances:
             self._distances[goal_cell] = grid_distances(self.layout, goal_cell)
         dist = self._distances[goal_cell]
-        row, col = (int(v) for v in self.layout.xy_to_cell(xy))
+        row, col = self.controller_cell(xy)
         here = dist[row, col] if self._free(row, col) else np.inf
         if here == 0:
             return goal_xy
