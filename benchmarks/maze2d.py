@@ -15,8 +15,8 @@ seed's mean episode score, +- the standard error over seeds, for the D4RL plain 
 ("d4rl") and, for Maze2D, the after-first-arrival score ("sticky", see
 stp/evaluation/scores.py; AntMaze episodes end on arrival, so its one protocol is D4RL's).
 Records are merged into benchmarks/results/<domain>.json (maze2d.json, antmaze.json), one
-per (task, variant, protocol, episode seeds, training steps, AntMaze environment),
-replacing older ones.
+per (task, variant, protocol, episode seeds, training steps, AntMaze environment, Maze2D
+start rule), replacing older ones.
 
     python benchmarks/maze2d.py --tasks maze2d-medium --seeds 0 1 2 --episodes 50 \\
         --variants stp stp-no-warm-start stp-no-psi stp-k1-no-warm-start
@@ -47,6 +47,7 @@ from _d3rlpy import baseline_dir, evaluate_baseline
 from _sweep import LocalJobs, Needs, RayJobs
 
 from stp.data.sources import generate_if_missing
+from stp.envs.maze import MAZE2D_STARTS
 from stp.evaluation.evaluate import evaluate_run
 from stp.evaluation.scores import standard_error
 from stp.planning.planner import PlannerConfig
@@ -154,7 +155,12 @@ def evaluated(
     config = json.loads((run_dir / "config.json").read_text())
     planner = planner.resolve(get_task(config["task"]))
     cached = run_dir / "eval" / f"{planner.label()}-n{episodes}-seed{seed}.json"
-    if not cached.exists():
+    stale = (
+        get_task(config["task"]).domain == "maze2d"
+        and cached.exists()
+        and (json.loads(cached.read_text()).get("starts") != MAZE2D_STARTS)
+    )  # evaluated under PointMaze's start rule: evaluate again
+    if stale or not cached.exists():
         evaluate_run(run_dir, planner, episodes=episodes, seed=seed, progress=False, device=device)
     return json.loads(cached.read_text())
 
@@ -297,6 +303,7 @@ def records(
                 "preset": "d3rlpy" if variant in BASELINES else "cpu",
                 "date": time.strftime("%Y-%m-%d", time.gmtime()),
                 **({"env": environment} if environment is not None else {}),
+                **({"starts": results[0]["starts"]} if "starts" in results[0] else {}),
             }
         )
     return out
@@ -304,9 +311,9 @@ def records(
 
 def merge(new: list[dict], path: Path) -> None:
     """Replace the records of the same (task, variant, protocol, episode seeds, training
-    steps, environment) in `path`."""
+    steps, environment, start rule) in `path`."""
     old = json.loads(path.read_text()) if path.exists() else []
-    key = ("task", "variant", "protocol", "episode_seeds", "train_steps", "env")
+    key = ("task", "variant", "protocol", "episode_seeds", "train_steps", "env", "starts")
     fresh = {tuple(r[k] for k in key) for r in new}
     kept = [r for r in old if tuple(r.get(k) for k in key) not in fresh]
     path.parent.mkdir(parents=True, exist_ok=True)

@@ -19,8 +19,13 @@ from gymnasium_robotics.envs.maze.point_maze import PointMazeEnv
 
 # D4RL's goal radius for maze2d (PointMaze itself uses 0.45).
 D4RL_GOAL_RADIUS = 0.5
-# D4RL jitters the start position by U(-0.1, 0.1) per axis.
+# D4RL's maze2d reset (d4rl/pointmaze/maze_model.py, `reset_model`): the start position is
+# a free cell's centre (the goal cell included) plus U(-0.1, 0.1) per axis, and the start
+# velocity is 0.1 N(0, 1) per axis.
 D4RL_START_NOISE = 0.1
+D4RL_START_VELOCITY_STD = 0.1
+# Written into every Maze2D evaluation, so results under another start rule are told apart.
+MAZE2D_STARTS = "d4rl"
 # The point mass is a sphere of radius 0.1 (gymnasium-robotics assets/point/point.xml).
 AGENT_RADIUS = 0.1
 # Points checked on each straight segment between consecutive plan tokens (M steps apart):
@@ -182,12 +187,23 @@ def feasibility_penalty(layout: MazeLayout, xy: np.ndarray, mode: str = "any") -
     return np.where(touches, 2.0 - first / hits.shape[-1], 0.0)
 
 
+def d4rl_start(layout: MazeLayout, rng: np.random.Generator) -> tuple[np.ndarray, np.ndarray]:
+    """(qpos, qvel) of a start drawn as D4RL's maze2d `reset_model` draws it."""
+    free = layout.free_cells()
+    cell = free[rng.integers(len(free))]
+    qpos = layout.cell_center(cell) + rng.uniform(-D4RL_START_NOISE, D4RL_START_NOISE, 2)
+    qvel = D4RL_START_VELOCITY_STD * rng.standard_normal(2)
+    return qpos, qvel
+
+
 class Maze2DEnv(gym.Wrapper):
     """PointMaze with D4RL maze2d's fixed goal, 0.5 goal radius and flat observations.
 
     Observation: (x, y, vx, vy). Reward: 1.0 when the new position is within 0.5 of the
     goal cell's centre, else 0.0. Never terminates; `gym.wrappers.TimeLimit` truncates.
-    The start is a random free cell (not the goal's) plus U(-0.1, 0.1) jitter, as in D4RL.
+    Reset as D4RL's: the start cell uniform over all free cells, the goal's included
+    (PointMaze never starts near the goal), plus D4RL's position and velocity noise, all
+    drawn from the generator that `reset(seed=...)` seeds.
     """
 
     def __init__(self, layout: MazeLayout):
@@ -196,7 +212,6 @@ class Maze2DEnv(gym.Wrapper):
             continuing_task=True,
             reset_target=False,
         )
-        env.position_noise_range = D4RL_START_NOISE  # not a constructor argument here
         super().__init__(env)
         self.layout = layout
         self.observation_space = env.observation_space["observation"]
@@ -204,12 +219,15 @@ class Maze2DEnv(gym.Wrapper):
 
     def reset(self, *, seed: int | None = None, options: dict | None = None):
         options = {"goal_cell": np.array(self.layout.goal_cell), **(options or {})}
-        obs, info = self.env.reset(seed=seed, options=options)
+        _, info = self.env.reset(seed=seed, options=options)
         maze_env = self.env.unwrapped
         maze_env.goal = self._goal.copy()  # D4RL's goal sits at the cell centre, no noise
         maze_env.update_target_site_pos()
+        qpos, qvel = d4rl_start(self.layout, maze_env.np_random)
+        maze_env.point_env.set_state(qpos, qvel)
         info["goal"] = self._goal.copy()
-        return obs["observation"].astype(np.float64), info
+        info["success"] = bool(goal_reward(self.layout, qpos))
+        return np.concatenate([qpos, qvel]), info
 
     def step(self, action):
         obs, _, _, truncated, info = self.env.step(action)

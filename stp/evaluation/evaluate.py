@@ -14,6 +14,7 @@ import torch
 from stp.atomic import atomic_write
 from stp.device import resolve_device
 from stp.envs.layouts import task_layout
+from stp.envs.maze import MAZE2D_STARTS
 from stp.envs.rollout import rollout
 from stp.evaluation.plots import plot_rollouts
 from stp.evaluation.scores import (
@@ -93,6 +94,7 @@ def evaluate_run(
         "planner": dataclasses.asdict(planner),
         "train_step": run.step,
         "seed": seed,
+        **({"starts": MAZE2D_STARTS} if run.task.domain == "maze2d" else {}),
         "returns": result.returns.tolist(),
         "seconds_per_planner_call": result.policy_seconds / max(result.policy_calls, 1),
         # Ended episodes (AntMaze arrivals, falls) are not planned for: actions planned.

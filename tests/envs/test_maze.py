@@ -9,6 +9,8 @@ from gymnasium_robotics.envs.maze.point_maze import PointMazeEnv
 from stp.envs.maze import (
     AGENT_RADIUS,
     D4RL_GOAL_RADIUS,
+    D4RL_START_NOISE,
+    D4RL_START_VELOCITY_STD,
     MAZE_LAYOUTS,
     MazeLayout,
     disc_in_wall,
@@ -194,6 +196,45 @@ def test_maze2d_goal_fixed_across_resets(umaze_env) -> None:
         np.testing.assert_array_equal(umaze_env.unwrapped.goal, goal)
     # Different seeds start in different places (random free cell plus jitter).
     assert len({tuple(np.round(s, 6)) for s in starts}) > 1
+
+
+@pytest.mark.parametrize("task", ["maze2d-umaze", "maze2d-medium"])
+def test_maze2d_starts_follow_d4rl_reset(task: str) -> None:
+    """D4RL's reset_model: any free cell, the goal's included, U(-0.1, 0.1) position
+    jitter, 0.1 N(0, 1) velocity."""
+    env = get_task(task).make_env()
+    layout = env.get_wrapper_attr("layout")
+    free = [tuple(c) for c in layout.free_cells()]
+    n = 300 * len(free)
+    cells, offsets, velocities = [], [], []
+    for seed in range(n):
+        obs, _ = env.reset(seed=seed)
+        cell = tuple(layout.xy_to_cell(obs[:2]))
+        cells.append(cell)
+        offsets.append(obs[:2] - layout.cell_center(np.array(cell)))
+        velocities.append(obs[2:])
+        np.testing.assert_array_equal(env.unwrapped.point_env.data.qvel, obs[2:])
+    env.close()
+    counts = {c: cells.count(c) for c in free}
+    assert set(cells) == set(free)  # every free cell, and no wall cell
+    p = 1 / len(free)
+    tolerance = 4 * np.sqrt(p * (1 - p) / n)
+    assert abs(counts[layout.goal_cell] / n - p) < tolerance
+    assert all(abs(k / n - p) < tolerance for k in counts.values()), counts
+    offsets, velocities = np.array(offsets), np.array(velocities)
+    assert np.abs(offsets).max() <= D4RL_START_NOISE
+    np.testing.assert_allclose(offsets.std(axis=0), D4RL_START_NOISE / np.sqrt(3), rtol=0.05)
+    np.testing.assert_allclose(velocities.mean(axis=0), 0.0, atol=0.01)
+    np.testing.assert_allclose(velocities.std(axis=0), D4RL_START_VELOCITY_STD, rtol=0.05)
+
+
+def test_maze2d_reset_repeats_with_its_seed(umaze_env) -> None:
+    first, _ = umaze_env.reset(seed=5)
+    umaze_env.step(np.ones(2))
+    again, _ = umaze_env.reset(seed=5)
+    np.testing.assert_array_equal(first, again)
+    other, _ = umaze_env.reset(seed=6)
+    assert not np.array_equal(first, other)
 
 
 @pytest.mark.parametrize(

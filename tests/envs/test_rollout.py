@@ -135,23 +135,29 @@ def test_maze_episode_depends_only_on_its_seed() -> None:
     np.testing.assert_array_equal(shifted.paths, base.paths[2:])
 
 
+# Episode seeds 152..155 start in U-Maze's top corridor, the goal's row (D4RL's starts).
+CORRIDOR_SEED = 152
+
+
 def test_maze_returns_and_successes_per_episode() -> None:
-    result, _ = _run(MAZE, "goal", episodes=4, parallel=4)
+    result, _ = _run(MAZE, "goal", episodes=4, parallel=4, seed=CORRIDOR_SEED)
+    starts = MAZE_LAYOUTS["umaze"].xy_to_cell(result.paths[:, 0, :2])
+    assert (starts[:, 0] == MAZE_LAYOUTS["umaze"].goal_cell[0]).all()
     # Maze2d reward: 1 per step that ends within the goal radius.
     near = np.linalg.norm(result.paths[:, 1:, :2] - GOAL, axis=-1) <= D4RL_GOAL_RADIUS
     np.testing.assert_array_equal(result.returns, near.sum(axis=1))
     np.testing.assert_array_equal(result.successes, near.any(axis=1))
-    # Seeds 0..3 start in the goal's corridor, so the pull reaches the goal and stays.
+    # From the goal's corridor the pull reaches the goal and stays.
     assert result.successes.all()
     assert (result.returns > 100).all()
     assert len(set(result.returns)) > 1  # each episode keeps its own return
     # Success is "reached the goal at some step", not "is at the goal at the end".
-    visit, _ = _run(MAZE, "visit", episodes=4, parallel=4)
+    visit, _ = _run(MAZE, "visit", episodes=4, parallel=4, seed=CORRIDOR_SEED)
     assert visit.successes.all()
     assert (visit.returns < result.returns).all()
     final = np.linalg.norm(visit.paths[:, -1, :2] - GOAL, axis=-1)
     assert (final > 2 * D4RL_GOAL_RADIUS).all()
-    idle, _ = _run(MAZE, "zero", episodes=2, parallel=2)
+    idle, _ = _run(MAZE, "zero", episodes=2, parallel=2, seed=1)  # starts off the goal cell
     np.testing.assert_array_equal(idle.returns, [0.0, 0.0])
     assert not idle.successes.any()
 

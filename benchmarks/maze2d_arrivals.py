@@ -1,0 +1,90 @@
+"""Where Maze2D episodes lose steps: steps off the goal per start cell, STP against the expert.
+
+D4RL's maze2d score is the number of steps spent within 0.5 of the goal, so every step
+before arrival (or after leaving) costs score. For each evaluation episode this reads its
+start cell (the environment reset with the episode's seed, as the evaluation reset it),
+the run's per-episode return from its evaluation JSON (`benchmarks/maze2d.py` writes
+them), and the waypoint expert's return on the same start. It prints, per start cell,
+the mean steps off the goal of STP (over training seeds and episodes) and of the
+expert, and the share of STP's lost score that cell accounts for.
+
+    python benchmarks/maze2d_arrivals.py --task maze2d-umaze --root runs/maze2d --seeds 0 1 2
+"""
+
+from __future__ import annotations
+
+import argparse
+import json
+from pathlib import Path
+
+import numpy as np
+from _common import OUT, table
+
+from stp.envs.layouts import task_layout
+from stp.evaluation.references import reference_rewards
+from stp.planning.planner import PlannerConfig
+from stp.tasks import get_task
+
+
+def start_cells(task_name: str, episodes: int, seed: int) -> list[tuple[int, int]]:
+    task = get_task(task_name)
+    layout = task_layout(task)
+    env = task.make_env()
+    cells = []
+    for e in range(episodes):
+        obs, _ = env.reset(seed=seed + e)
+        cells.append(tuple(int(v) for v in layout.xy_to_cell(obs[:2])))
+    env.close()
+    return cells
+
+
+def main() -> None:
+    parser = argparse.ArgumentParser(description=__doc__)
+    parser.add_argument("--task", default="maze2d-umaze")
+    parser.add_argument("--root", type=Path, default=Path("runs/maze2d"))
+    parser.add_argument("--seeds", nargs="+", type=int, default=[0, 1, 2])
+    parser.add_argument("--episodes", type=int, default=50)
+    parser.add_argument("--episode-seed", type=int, default=0)
+    args = parser.parse_args()
+    task = get_task(args.task)
+    label = PlannerConfig().resolve(task).label()
+    name = f"{label}-n{args.episodes}-seed{args.episode_seed}.json"
+    stp_returns = np.array(
+        [
+            json.loads((args.root / f"{args.task}-seed{s}" / "eval" / name).read_text())["returns"]
+            for s in args.seeds
+        ]
+    )  # (seeds, episodes)
+    expert = reference_rewards(task, "expert", args.episodes, args.episode_seed).sum(axis=1)
+    cells = start_cells(args.task, args.episodes, args.episode_seed)
+    steps = task.episode_length
+    lost = steps - stp_returns
+    rows = []
+    for cell in sorted(set(cells)):
+        mask = np.array([c == cell for c in cells])
+        rows.append(
+            {
+                "start cell": str(cell),
+                "goal cell": cell == tuple(task_layout(task).goal_cell),
+                "episodes": int(mask.sum()),
+                "STP steps off goal": float(lost[:, mask].mean()),
+                "expert steps off goal": float((steps - expert[mask]).mean()),
+                "STP - expert": float(lost[:, mask].mean() - (steps - expert[mask]).mean()),
+                "share of STP's lost steps": float(lost[:, mask].sum() / lost.sum()),
+            }
+        )
+    summary = {
+        "STP return": float(stp_returns.mean()),
+        "expert return": float(expert.mean()),
+        "STP score": float(np.mean([task.normalize_score(r) for r in stp_returns.ravel()])),
+        "expert score": float(np.mean([task.normalize_score(r) for r in expert])),
+    }
+    print(summary)
+    print(table(rows))
+    OUT.mkdir(parents=True, exist_ok=True)
+    path = OUT / f"arrivals-{args.task}.json"
+    path.write_text(json.dumps({"summary": summary, "rows": rows}, indent=2) + "\n")
+
+
+if __name__ == "__main__":
+    main()
