@@ -10,7 +10,8 @@ import time
 from pathlib import Path
 
 from stp.data.sources import generate_if_missing
-from stp.evaluation.evaluate import evaluate_run
+from stp.envs.maze import MAZE2D_STARTS
+from stp.evaluation.evaluate import evaluate_run, evaluation_path
 from stp.objectives.shortcut import ShortcutObjectiveConfig
 from stp.planning.planner import PlannerConfig
 from stp.tasks import get_task
@@ -56,11 +57,19 @@ def trained(
     return run_dir, spent
 
 
-def evaluated(run_dir: Path, planner: PlannerConfig, episodes: int, device: str = "cpu") -> dict:
-    """The run's evaluation JSON for these settings, computed only if not there yet."""
-    planner = planner.resolve(get_task(read_config(run_dir).task))
-    cached = run_dir / "eval" / f"{planner.label()}-n{episodes}-seed0.json"
-    if cached.exists():
-        return json.loads(cached.read_text())
-    _, out = evaluate_run(run_dir, planner, episodes=episodes, device=device)
-    return json.loads(out.read_text())
+def evaluated(
+    run_dir: Path, planner: PlannerConfig, episodes: int, seed: int = 0, device: str = "cpu"
+) -> dict:
+    """The run's evaluation JSON for these settings, computed only if not there yet (or,
+    on Maze2D, if it was made under PointMaze's start rule rather than D4RL's)."""
+    task = get_task(read_config(run_dir).task)
+    planner = planner.resolve(task)
+    cached = evaluation_path(run_dir, planner.label(), episodes, seed)
+    stale = (
+        task.domain == "maze2d"
+        and cached.exists()
+        and (json.loads(cached.read_text()).get("starts") != MAZE2D_STARTS)
+    )
+    if stale or not cached.exists():
+        evaluate_run(run_dir, planner, episodes=episodes, seed=seed, progress=False, device=device)
+    return json.loads(cached.read_text())

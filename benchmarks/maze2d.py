@@ -44,11 +44,10 @@ from typing import Any
 import numpy as np
 from _common import OUT, table
 from _d3rlpy import baseline_dir, evaluate_baseline
+from _stp_runs import evaluated
 from _sweep import LocalJobs, Needs, RayJobs
 
 from stp.data.sources import generate_if_missing
-from stp.envs.maze import MAZE2D_STARTS
-from stp.evaluation.evaluate import evaluate_run
 from stp.evaluation.scores import standard_error
 from stp.planning.planner import PlannerConfig
 from stp.tasks import get_task
@@ -146,23 +145,6 @@ def trained_run(
         return run_dir  # finished: no lock taken, so evaluations can run side by side
     train(config, resume=resume, progress=progress, device=device)
     return run_dir
-
-
-def evaluated(
-    run_dir: Path, planner: PlannerConfig, episodes: int, seed: int, device: str = "cpu"
-) -> dict:
-    """Job: the run's evaluation JSON for these settings, computed only if not there yet."""
-    config = json.loads((run_dir / "config.json").read_text())
-    planner = planner.resolve(get_task(config["task"]))
-    cached = run_dir / "eval" / f"{planner.label()}-n{episodes}-seed{seed}.json"
-    stale = (
-        get_task(config["task"]).domain == "maze2d"
-        and cached.exists()
-        and (json.loads(cached.read_text()).get("starts") != MAZE2D_STARTS)
-    )  # evaluated under PointMaze's start rule: evaluate again
-    if stale or not cached.exists():
-        evaluate_run(run_dir, planner, episodes=episodes, seed=seed, progress=False, device=device)
-    return json.loads(cached.read_text())
 
 
 @dataclass(frozen=True)

@@ -21,6 +21,7 @@ import numpy as np
 from _common import OUT, table
 
 from stp.envs.layouts import task_layout
+from stp.evaluation.evaluate import evaluation_path
 from stp.evaluation.references import reference_rewards
 from stp.planning.planner import PlannerConfig
 from stp.tasks import get_task
@@ -48,11 +49,13 @@ def main() -> None:
     args = parser.parse_args()
     task = get_task(args.task)
     label = PlannerConfig().resolve(task).label()
-    name = f"{label}-n{args.episodes}-seed{args.episode_seed}.json"
+    runs = [args.root / f"{args.task}-seed{s}" for s in args.seeds]
     stp_returns = np.array(
         [
-            json.loads((args.root / f"{args.task}-seed{s}" / "eval" / name).read_text())["returns"]
-            for s in args.seeds
+            json.loads(evaluation_path(run, label, args.episodes, args.episode_seed).read_text())[
+                "returns"
+            ]
+            for run in runs
         ]
     )  # (seeds, episodes)
     expert = reference_rewards(task, "expert", args.episodes, args.episode_seed).sum(axis=1)

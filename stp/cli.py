@@ -2,18 +2,21 @@
 
 from __future__ import annotations
 
+import os
 import sys
 import tempfile
 import time
 import traceback
+from collections.abc import Callable
 from dataclasses import dataclass, field
 from pathlib import Path
-from typing import Annotated
+from typing import Annotated, NoReturn
 
 import tyro
 
 from stp.data.generate.locomotion import BehaviourConfig
 from stp.planning.planner import PlannerConfig
+from stp.storage import describe_os_error
 from stp.training.config import TrainConfig
 
 
@@ -109,6 +112,7 @@ def data_command(command: tyro.conf.OmitArgPrefixes[DataCommand]) -> None:
     from stp.tasks import get_task
 
     task = get_task(command.task)
+    _after_interrupt(lambda: "run the same command again; it starts over")
     if isinstance(command, Generate):
         from stp.data.sources import generate_dataset
 
@@ -149,9 +153,12 @@ def train_command(
 
     device, bf16 = runtime.device, runtime.bf16
     if resume is not None:
+        _after_interrupt(lambda: _resume_hint(resume))
         run_dir = resume_training(resume, config.steps, device=device, bf16=bf16)
     else:
-        run_dir = train(resolve_config(config), device=device, bf16=bf16)
+        config = resolve_config(config)
+        _after_interrupt(lambda: _resume_hint(config.run_dir))  # type: ignore[arg-type]
+        run_dir = train(config, device=device, bf16=bf16)
     if launched_rank() == 0:
         print(f"run directory: {run_dir}")
     return run_dir
@@ -167,6 +174,7 @@ def evaluate_command(
     from stp.training.distributed import refuse_torchrun
 
     refuse_torchrun("evaluate")
+    _after_interrupt(lambda: "run the same command again; the evaluation starts over")
     print(f"results: {_evaluate(run_dir, planner, options, device)}")
 
 
@@ -191,6 +199,12 @@ def run_command(
     from stp.training.trainer import train
 
     refuse_torchrun("run")
+    _after_interrupt(
+        lambda: (
+            "run the same command again: training resumes from its last checkpoint "
+            "(data generation and evaluation start over)"
+        )
+    )
     check_bf16(runtime.bf16, resolve_device(runtime.device))  # before minutes of data
     tick = time.perf_counter()
     config = resolve_config(config)
@@ -208,6 +222,22 @@ def run_command(
         f"wall time: data {generated - tick:.0f} s, train {trained - generated:.0f} s, "
         f"evaluate {done - trained:.0f} s"
     )
+
+
+# What to type after Ctrl-C; each command says it before its long work.
+_interrupt_hint: list[Callable[[], str]] = []
+
+
+def _after_interrupt(hint: Callable[[], str]) -> None:
+    _interrupt_hint[:] = [hint]
+
+
+def _resume_hint(run_dir: Path) -> str:
+    from stp.training.run_dir import RunPaths
+
+    if RunPaths(Path(run_dir)).checkpoints():
+        return f"continue it with `stp train --resume {run_dir}`"
+    return "no checkpoint was written yet; run the same command again to start over"
 
 
 def main(argv: list[str] | None = None) -> None:
@@ -231,19 +261,33 @@ def main(argv: list[str] | None = None) -> None:
         print(f"stp: error: {error}", file=sys.stderr)
         raise SystemExit(2) from None
     except KeyboardInterrupt:
-        print("stp: interrupted; run the same command again to resume", file=sys.stderr)
+        hint = _interrupt_hint[0]() if _interrupt_hint else "run the same command again"
+        print(f"stp: interrupted; {hint}", file=sys.stderr)
         raise SystemExit(130) from None
-    except Exception as error:  # a bug, not a user error: keep the traceback for the report
-        log = Path(tempfile.gettempdir()) / f"stp-error-{time.strftime('%Y%m%d-%H%M%S')}.log"
-        log.write_text(traceback.format_exc())
-        message = (str(error).splitlines() or [""])[0]
-        print(
-            f"stp: unexpected error: {type(error).__name__}: {message} "
-            f"(traceback in {log}; files already written are intact, and the same command "
-            "resumes); please report it",
-            file=sys.stderr,
-        )
+    except BrokenPipeError:  # the reader of our output went away (`stp tasks | head`)
+        os.dup2(os.open(os.devnull, os.O_WRONLY), sys.stdout.fileno())
         raise SystemExit(1) from None
+    except OSError as error:
+        message = describe_os_error(error)
+        if message is None:
+            _report_bug(error)
+        print(f"stp: error: {message}", file=sys.stderr)
+        raise SystemExit(2) from None
+    except Exception as error:
+        _report_bug(error)
+
+
+def _report_bug(error: BaseException) -> NoReturn:
+    """A bug, not a user error: one line, and the traceback kept in a file for the report."""
+    log = Path(tempfile.gettempdir()) / f"stp-error-{time.strftime('%Y%m%d-%H%M%S')}.log"
+    log.write_text("".join(traceback.format_exception(error)))
+    message = (str(error).splitlines() or [""])[0]
+    print(
+        f"stp: unexpected error: {type(error).__name__}: {message} "
+        f"(traceback in {log}; files already written are intact); please report it",
+        file=sys.stderr,
+    )
+    raise SystemExit(1) from None
 
 
 if __name__ == "__main__":

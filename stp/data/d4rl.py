@@ -9,6 +9,7 @@ controller's paths between arrivals, which is how maze planners cut them.
 
 from __future__ import annotations
 
+import io
 from pathlib import Path
 
 import h5py
@@ -16,6 +17,7 @@ import numpy as np
 
 from stp.atomic import atomic_write
 from stp.data.episodes import DatasetError, Episodes
+from stp.storage import check_writable
 
 REQUIRED_KEYS = ("observations", "actions", "rewards", "terminals")
 
@@ -23,18 +25,21 @@ REQUIRED_KEYS = ("observations", "actions", "rewards", "terminals")
 def write_d4rl(path: Path | str, arrays: dict[str, np.ndarray], attrs: dict | None = None) -> Path:
     """Write `arrays` (keys like "observations" or "infos/qpos") atomically to `path`.
 
-    The file is written beside its destination and renamed into place, so a killed
-    run never leaves a partial file that would later load as data.
+    The file is built in memory, its size checked against the free space, then written
+    beside its destination and renamed into place: a killed run or a full disk never
+    leaves a partial file that would later load as data (h5py itself can crash when the
+    disk fills under it).
     """
-
-    def write(tmp: Path) -> None:
-        with h5py.File(tmp, "w") as f:
-            for key, value in arrays.items():
-                f.create_dataset(key, data=value, compression="gzip", compression_opts=1)
-            for key, value in (attrs or {}).items():
-                f.attrs[key] = value
-
-    return atomic_write(path, write)
+    buffer = io.BytesIO()
+    with h5py.File(buffer, "w") as f:
+        for key, value in arrays.items():
+            f.create_dataset(key, data=value, compression="gzip", compression_opts=1)
+        for key, value in (attrs or {}).items():
+            f.attrs[key] = value
+    data = buffer.getbuffer()
+    path = Path(path)
+    check_writable(path.parent, len(data), "the dataset")
+    return atomic_write(path, lambda tmp: tmp.write_bytes(data))
 
 
 def read_d4rl_arrays(path: Path | str) -> tuple[dict[str, np.ndarray], dict]:
@@ -55,9 +60,28 @@ def read_d4rl_arrays(path: Path | str) -> tuple[dict[str, np.ndarray], dict]:
 
             f.visititems(visit)
             attrs = dict(f.attrs)
-    except OSError as error:
-        raise DatasetError(f"{path}: not a readable HDF5 file ({error})") from None
+    except (OSError, RuntimeError, KeyError, ValueError) as error:  # h5py's corrupt-file errors
+        reason = (str(error).splitlines() or [type(error).__name__])[0]
+        raise DatasetError(f"{path}: not a readable HDF5 file ({reason})") from None
     return arrays, attrs
+
+
+def check_array(path: Path | str, key: str, value: np.ndarray, per_step: bool) -> None:
+    """Refuse an array the loaders cannot use, naming the file and the key: values that
+    are not real numbers (strings, compound or complex types) or the wrong shape
+    (`per_step`: one value per step, (n,) or (n, 1); else (n, dim))."""
+    value = np.asarray(value)
+    if value.dtype.fields is not None or value.dtype.kind not in "biuf":
+        raise DatasetError(
+            f"{path}: '{key}' holds {value.dtype} values; it must hold real numbers "
+            "(float, int or bool)"
+        )
+    shape_ok = value.ndim == 1 or (value.ndim == 2 and value.shape[1] == 1)
+    if not per_step:
+        shape_ok = value.ndim == 2 and value.shape[1] >= 1
+    if not shape_ok:
+        wanted = "(steps,)" if per_step else "(steps, dim)"
+        raise DatasetError(f"{path}: '{key}' has shape {value.shape}; it must be {wanted}")
 
 
 def read_d4rl_attrs(path: Path | str) -> dict:
@@ -65,8 +89,9 @@ def read_d4rl_attrs(path: Path | str) -> dict:
     try:
         with h5py.File(path, "r") as f:
             return dict(f.attrs)
-    except OSError as error:
-        raise DatasetError(f"{path}: not a readable HDF5 file ({error})") from None
+    except (OSError, RuntimeError, KeyError, ValueError) as error:
+        reason = (str(error).splitlines() or [type(error).__name__])[0]
+        raise DatasetError(f"{path}: not a readable HDF5 file ({reason})") from None
 
 
 def load_d4rl(path: Path | str) -> Episodes:
@@ -78,6 +103,11 @@ def load_d4rl(path: Path | str) -> Episodes:
             f"{path}: missing key(s) {', '.join(missing)}; a D4RL file needs "
             f"{', '.join(REQUIRED_KEYS)} (and usually timeouts)"
         )
+    for key in ("observations", "actions"):
+        check_array(path, key, arrays[key], per_step=False)
+    for key in ("rewards", "terminals", "timeouts"):
+        if key in arrays:
+            check_array(path, key, arrays[key], per_step=True)
     n = len(arrays["observations"])
     timeouts = arrays.get("timeouts", np.zeros(n, dtype=bool))
     for key in (*REQUIRED_KEYS[1:], "timeouts"):

@@ -4,6 +4,7 @@ from __future__ import annotations
 
 import dataclasses
 import json
+import os
 import sys
 from pathlib import Path
 from typing import TYPE_CHECKING
@@ -14,6 +15,7 @@ from stp.data.checks import check_file_task
 from stp.data.d4rl import load_d4rl, read_d4rl_attrs, write_d4rl
 from stp.data.episodes import DatasetError, Episodes
 from stp.data.paths import d4rl_dataset_path, generated_dataset_path, resolve_data_dir
+from stp.storage import check_writable
 from stp.tasks import TaskSpec
 
 if TYPE_CHECKING:
@@ -66,6 +68,27 @@ def missing_d4rl_file(task: TaskSpec, file: Path) -> DatasetError:
     )
 
 
+# The least a generated transition takes on disk: maze2d's, the smallest, take 36 bytes
+# (gzip level 1); the exact size is checked again before the file is written.
+MIN_BYTES_PER_TRANSITION = 16
+
+
+def check_generation_room(folder: Path, num_transitions: int) -> None:
+    """Refuse a generation whose file cannot fit the folder or whose arrays cannot fit
+    this machine's memory, before the work."""
+    least = num_transitions * MIN_BYTES_PER_TRANSITION
+    try:
+        memory = os.sysconf("SC_PAGE_SIZE") * os.sysconf("SC_PHYS_PAGES")
+    except (AttributeError, ValueError, OSError):  # no sysconf (Windows): not checked
+        memory = None
+    if memory is not None and least > memory:
+        raise DatasetError(
+            f"--num-transitions {num_transitions} needs more than {least / 2**30:.0f} GB of "
+            f"memory and this machine has {memory / 2**30:.0f} GB; ask for fewer"
+        )
+    check_writable(folder, least, "the dataset")
+
+
 def generate_dataset(
     task: TaskSpec,
     num_transitions: int | None = None,
@@ -85,7 +108,8 @@ def generate_dataset(
         raise DatasetError(
             f"--num-transitions must be a positive number of transitions, got {num_transitions}"
         )
-    resolve_data_dir(data_dir)  # a bad data directory is refused before minutes of work
+    # A bad data directory or one without room is refused before minutes of work.
+    check_generation_room(resolve_data_dir(data_dir), num_transitions or 1_000_000)
     if task.collector == "sac":
         return _generate_locomotion(task, num_transitions, seed, data_dir, progress, behaviour)
     if task.collector == "ant-waypoints":

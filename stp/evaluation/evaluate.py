@@ -5,7 +5,6 @@ from __future__ import annotations
 import dataclasses
 import json
 import os
-import tempfile
 from collections.abc import Callable
 from pathlib import Path
 
@@ -25,7 +24,14 @@ from stp.evaluation.scores import (
     summarize,
 )
 from stp.planning.planner import PlannerConfig, STPPlanner
+from stp.storage import check_writable
 from stp.training.run_dir import load_run
+
+
+def evaluation_path(run_dir: Path | str, label: str, episodes: int, seed: int) -> Path:
+    """An evaluation's JSON: planner label, episodes and first seed are in the name, so a
+    different evaluation never overwrites it (the picture is the same name in .png)."""
+    return Path(run_dir) / "eval" / f"{label}-n{episodes}-seed{seed}.json"
 
 
 def evaluate_run(
@@ -47,10 +53,15 @@ def evaluate_run(
     """
     if episodes < 1 or parallel < 1:
         raise ValueError(f"need --episodes >= 1 and --parallel >= 1, got {episodes}, {parallel}")
+    if not 0 <= seed <= 2**32 - episodes:
+        raise ValueError(
+            f"need --seed in [0, 2^32 - episodes] (episode i resets with seed + i), got {seed}"
+        )
     device = resolve_device(device)  # a wrong --device fails before anything is read
     run = load_run(Path(run_dir), device)
     out_dir = Path(run_dir) / "eval"
-    check_writable(out_dir)
+    # Fail before minutes of rollouts, not after, when results cannot be written.
+    check_writable(out_dir, what="evaluation results")
     probe = run.task.make_env()
     env_dim = probe.observation_space.shape[0]
     probe.close()
@@ -83,8 +94,7 @@ def evaluate_run(
         desc=f"evaluate {run.task.name}",
     )
     summary = summarize(run.task, result.rewards, result.successes)
-    # Episodes and seed are in the name so a different evaluation never overwrites this one.
-    out = out_dir / f"{label}-n{episodes}-seed{seed}.json"
+    out = evaluation_path(run_dir, label, episodes, seed)
     if announce is not None:
         announce(format_table([(out.stem, summary)]))
     payload = {
@@ -132,19 +142,6 @@ def plot_title(task: str, label: str, summary: ScoreSummary) -> str:
 
 class EvaluationError(ValueError):
     """Evaluation cannot start: its results could not be written, or it would not fit."""
-
-
-def check_writable(folder: Path) -> None:
-    """Fail before minutes of rollouts, not after, when results cannot be written."""
-    try:
-        folder.mkdir(parents=True, exist_ok=True)
-        with tempfile.NamedTemporaryFile(dir=folder, prefix=".write-check-"):
-            pass
-    except OSError as error:
-        raise EvaluationError(
-            f"{folder}: cannot write evaluation results there ({error.strerror}); make it "
-            "writable, or copy the run directory somewhere writable and evaluate the copy"
-        ) from None
 
 
 def check_memory(

@@ -12,6 +12,7 @@ import numpy as np
 from matplotlib.lines import Line2D
 from matplotlib.patches import Patch
 
+from stp.atomic import atomic_write
 from stp.envs.maze import MazeLayout, feasibility_penalty
 from stp.planning.planner import PlanStep
 
@@ -79,7 +80,8 @@ def plot_rollouts(
     fig.suptitle(title, fontsize=9)
     fig.legend(handles=legend_handles(), loc="lower center", ncol=3, fontsize=7, frameon=False)
     fig.tight_layout(rect=(0, 0.1, 1, 1))
-    out.parent.mkdir(parents=True, exist_ok=True)
-    fig.savefig(out, dpi=110)
-    plt.close(fig)
+    try:
+        atomic_write(out, lambda tmp: fig.savefig(tmp, dpi=110, format="png"), suffix=".png")
+    finally:
+        plt.close(fig)
     return out

@@ -13,6 +13,7 @@ is exact, when M = 1; linear interpolation otherwise; the last token is held).
 from __future__ import annotations
 
 import dataclasses
+import math
 import sys
 from dataclasses import dataclass
 from functools import cached_property
@@ -59,7 +60,8 @@ class PlannerConfig:
         )
         _require(self.candidates is None or self.candidates >= 1, "--candidates >= 1")
         _require(0.0 <= self.warm_start_t < 1.0, "--warm-start-t in [0, 1)")
-        _require(self.feasibility_weight >= 0.0, "--feasibility-weight >= 0")
+        _require(0.0 <= self.feasibility_weight < math.inf, "--feasibility-weight finite, >= 0")
+        _require(0 <= self.noise_seed < 2**32, "--noise-seed in [0, 2^32)")
 
     def resolve(self, task: TaskSpec) -> PlannerConfig:
         """K and C filled from `task` where not given: the one place they are defaulted."""

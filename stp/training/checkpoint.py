@@ -14,20 +14,27 @@ class CheckpointError(ValueError):
     """A checkpoint is missing or belongs to another task or model shape."""
 
 
-def save_checkpoint(path: Path, payload: dict[str, Any]) -> None:
+def save_checkpoint(path: Path, payload: dict[str, Any], kept: Path | None = None) -> None:
     """torch.save to a temporary file beside `path`, fsync, then rename over it.
 
     A failed write (a full disk) leaves the previous checkpoint as it was, so the run
-    resumes from it once the cause is fixed.
+    resumes from it once the cause is fixed. `kept` is the checkpoint a resume would
+    start from (default `path`), named in the error; `path` sits in a run's checkpoints/.
     """
+    kept = path if kept is None else kept
     try:
         atomic_write(path, lambda tmp: torch.save(payload, tmp))
     except (OSError, RuntimeError) as error:  # torch reports a full disk as RuntimeError
         reason = getattr(error, "strerror", None) or str(error).splitlines()[0]
-        previous = "the previous checkpoint is intact" if path.exists() else "no checkpoint yet"
+        previous = f"{kept} is intact" if kept.exists() else "no checkpoint was written yet"
+        then = (
+            f"resume with `stp train --resume {path.parent.parent}`"
+            if kept.exists()
+            else "run the command again"
+        )
         raise CheckpointError(
             f"{path}: could not write the checkpoint ({reason}); {previous}. Free disk "
-            "space (or fix permissions) and run the same command again to resume"
+            f"space (or fix permissions), then {then}"
         ) from None
 
 

@@ -4,6 +4,7 @@ from __future__ import annotations
 
 import dataclasses
 import json
+import math
 from dataclasses import dataclass, field
 from pathlib import Path
 from typing import Literal
@@ -66,7 +67,15 @@ class TrainConfig:
         checks = {
             "--steps >= 1": self.steps is None or self.steps >= 1,
             "--batch-size >= 2": self.batch_size >= 2,
-            "--lr > 0": self.lr > 0,
+            "--lr finite and > 0": 0 < self.lr < math.inf,
+            "--weight-decay finite and >= 0": 0 <= self.weight_decay < math.inf,
+            "--grad-clip finite and > 0": 0 < self.grad_clip < math.inf,
+            "--ema-decay in (0, 1)": 0 < self.ema_decay < 1,
+            "--seed in [0, 2^32)": 0 <= self.seed < 2**32,
+            "--data.seed in [0, 2^32)": 0 <= self.data.seed < 2**32,
+            "--data.num-transitions >= 1": self.data.num_transitions is None
+            or self.data.num_transitions >= 1,
+            "--reward-shift finite": self.reward_shift is None or math.isfinite(self.reward_shift),
             "--log-every >= 1": self.log_every >= 1,
             "--checkpoint-every >= 1": self.checkpoint_every >= 1,
             "--horizon >= 2": self.horizon is None or self.horizon >= 2,
@@ -74,7 +83,10 @@ class TrainConfig:
             "--discount in [0, 1]": self.discount is None or 0.0 <= self.discount <= 1.0,
             "--objective.bootstrap-fraction in [0, 1)": 0 <= self.objective.bootstrap_fraction < 1,
             "--objective.min-step in (0, 0.5)": 0 < self.objective.min_step < 0.5,
-            "--objective.lambda-sc >= 0": self.objective.lambda_sc >= 0,
+            "--objective.target-clip finite and > 0": 0 < self.objective.target_clip < math.inf,
+            "--objective.lambda-sc finite and >= 0": 0 <= self.objective.lambda_sc < math.inf,
+            "--objective.position-weight finite and > 0": self.objective.position_weight is None
+            or 0 < self.objective.position_weight < math.inf,
         }
         for what, ok in checks.items():
             if not ok:

@@ -10,6 +10,7 @@ from pathlib import Path
 
 import torch
 
+from stp.atomic import atomic_write
 from stp.data.windows import Normalizer
 from stp.device import resolve_device
 from stp.models.networks import STPNetworks
@@ -47,10 +48,33 @@ class RunPaths:
     def tensorboard(self) -> Path:
         return self.root / "tensorboard"
 
+    def checkpoints(self) -> list[Path]:
+        """The run's checkpoint files, last.pt first, then step_*.pt newest first."""
+        periodic = sorted(self.last.parent.glob("step_*.pt"), reverse=True)
+        return ([self.last] if self.last.exists() else []) + periodic
+
 
 def write_config(paths: RunPaths, config: TrainConfig) -> None:
-    paths.root.mkdir(parents=True, exist_ok=True)
-    paths.config.write_text(json.dumps(config_to_dict(config), indent=2) + "\n")
+    text = json.dumps(config_to_dict(config), indent=2) + "\n"
+    atomic_write(paths.config, lambda tmp: tmp.write_text(text))
+
+
+def resume_checkpoint(paths: RunPaths) -> tuple[Path, dict] | None:
+    """(file, payload) a resume starts from: last.pt, or where it is missing or unreadable
+    (a full disk, a deleted file) the newest readable step_*.pt; None if the run has no
+    checkpoint file at all. Unreadable files only: one error naming them."""
+    unreadable = []
+    for path in paths.checkpoints():
+        try:
+            return path, load_checkpoint(path)
+        except CheckpointError:
+            unreadable.append(path.name)
+    if unreadable:
+        raise CheckpointError(
+            f"{paths.root}: no readable checkpoint to resume from ({', '.join(unreadable)} "
+            "unreadable); delete the run directory to start over"
+        )
+    return None
 
 
 def read_config(run_dir: Path) -> TrainConfig:
@@ -85,7 +109,7 @@ def resumes(config: TrainConfig) -> bool:
     """
     assert is_resolved(config), "resolve_config() first"
     paths = RunPaths(Path(config.run_dir))  # type: ignore[arg-type]
-    if not paths.last.exists():
+    if not paths.checkpoints():
         return False
     saved = config_to_dict(read_config(paths.root))
     wanted = config_to_dict(config)

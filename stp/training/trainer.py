@@ -21,7 +21,7 @@ import csv
 import math
 import sys
 import time
-from contextlib import ExitStack
+from contextlib import ExitStack, nullcontext, suppress
 from dataclasses import dataclass
 from pathlib import Path
 from typing import Any
@@ -30,7 +30,7 @@ import torch
 from torch.utils.tensorboard import SummaryWriter
 from tqdm import tqdm
 
-from stp.atomic import remove_stale_temporaries_in
+from stp.atomic import atomic_write, remove_stale_temporaries_in
 from stp.data.checks import check_task_dimensions, check_windows
 from stp.data.episodes import Episodes
 from stp.data.sources import load_training_episodes
@@ -44,7 +44,6 @@ from stp.tasks import TaskSpec
 from stp.training.checkpoint import (
     CheckpointError,
     check_compatible,
-    load_checkpoint,
     save_checkpoint,
 )
 from stp.training.config import (
@@ -61,6 +60,7 @@ from stp.training.run_dir import (
     RunPaths,
     check_config_matches,
     load_weights,
+    resume_checkpoint,
     resume_config,
     write_config,
 )
@@ -112,7 +112,7 @@ def train(
             # Rank 0 holds the run directory's lock for the whole run and reads its checkpoint.
             held.enter_context(run_lock(paths.root))
             payload = restore(paths, config, ranks.world_size) if resume else None
-            if payload is None and paths.last.exists():
+            if payload is None and paths.checkpoints():
                 raise FileExistsError(
                     f"{paths.root} already holds a run; continue it with "
                     f"`stp train --resume {paths.root}` or choose another --run-dir"
@@ -190,9 +190,14 @@ def _train(
             batch = dataset.sample(config.batch_size, state.generator)
             losses = train_step(state, batch, config)
             if not math.isfinite(losses["loss"]):
+                kept = (
+                    f"the last good checkpoint is {paths.last}"
+                    if paths.last.exists()
+                    else "no checkpoint was written"
+                )
                 raise TrainingDiverged(
-                    f"loss became {losses['loss']} at step {step}; the last good checkpoint "
-                    f"is {paths.last} - lower --lr or check the data for outliers"
+                    f"loss became {losses['loss']} at step {step}; {kept}. Start a new "
+                    "--run-dir with a lower --lr or --grad-clip, or check the data for outliers"
                 )
             done = state.step
             if done % config.log_every == 0 or done == steps:
@@ -211,7 +216,7 @@ def _train(
                     snapshot = checkpoint(state, meta, config, dataset, generators)
                     save_checkpoint(paths.last, snapshot)
                     if done % config.checkpoint_every == 0:
-                        save_checkpoint(paths.periodic(done), snapshot)
+                        save_checkpoint(paths.periodic(done), snapshot, kept=paths.last)
     ranks.barrier()  # no rank returns before rank 0 has written the last checkpoint
     return paths.root
 
@@ -275,15 +280,26 @@ def resume_training(
         return train(config, resume=True, progress=progress, device=device, bf16=bf16)
 
 
-def restore(paths: RunPaths, config: TrainConfig, world_size: int = 1) -> dict[str, Any] | None:
-    """The last checkpoint of the run to resume (None if it has none yet).
+def restore(paths: RunPaths, config: TrainConfig, world_size: int = 1) -> dict[str, Any]:
+    """The checkpoint of the run to resume: last.pt, else the newest readable step_*.pt
+    (said in one line); a run without any is refused rather than started over.
 
     Refused under another world size: each rank's generator and the global batch
     (world size x --batch-size) are part of the run, so it would not continue the same run.
     """
-    if not paths.last.exists():
-        return None
-    payload = load_checkpoint(paths.last)
+    found = resume_checkpoint(paths)
+    if found is None:
+        raise CheckpointError(
+            f"{paths.root} holds no checkpoint to resume from (the run stopped before its "
+            "first, or they were deleted); delete it and start the run again"
+        )
+    source, payload = found
+    if source != paths.last:
+        print(
+            f"stp: {paths.last} is missing or unreadable; resuming from {source.name} "
+            f"(step {payload['meta']['step']})",
+            file=sys.stderr,
+        )
     check_config_matches(paths, config, payload)
     if payload["meta"]["step"] > config.steps:  # type: ignore[operator]
         raise ValueError(
@@ -453,16 +469,17 @@ class TrainingLog:
         self.paths, self.start_step = paths, start_step
 
     def __enter__(self) -> TrainingLog:
-        new = self.start_step == 0 or not self.paths.log_csv.exists()
-        if not new:
-            # Rows logged after the checkpoint we resume from will be logged again.
-            rows = self.paths.log_csv.read_text().splitlines(keepends=True)
-            kept = rows[:1] + [r for r in rows[1:] if int(r.split(",")[0]) <= self.start_step]
-            self.paths.log_csv.write_text("".join(kept))
-        self.file = open(self.paths.log_csv, "w" if new else "a", newline="")
+        header = ",".join(["step", *LOSS_KEYS, "steps_per_s"]) + "\r\n"  # as csv writes rows
+        kept = [header]
+        if self.start_step > 0 and self.paths.log_csv.is_file():
+            # Rows logged after the checkpoint we resume from will be logged again; a
+            # row that is not a log row (a torn or edited line) is dropped with them.
+            kept += [r for r in self.paths.log_csv.read_text().splitlines(keepends=True)[1:]
+                     if _row_step(r) is not None and _row_step(r) <= self.start_step]  # fmt: skip
+        text = "".join(kept)
+        atomic_write(self.paths.log_csv, lambda tmp: tmp.write_text(text))
+        self.file = open(self.paths.log_csv, "a", newline="")
         self.csv = csv.writer(self.file)
-        if new:
-            self.csv.writerow(["step", *LOSS_KEYS, "steps_per_s"])
         self.tensorboard = SummaryWriter(
             str(self.paths.tensorboard), purge_step=self.start_step or None
         )
@@ -480,9 +497,20 @@ class TrainingLog:
             self.tensorboard.add_scalar(f"train/{key}", value, step)
         return rate
 
-    def __exit__(self, *exc: object) -> None:
-        self.file.close()
-        self.tensorboard.close()
+    def __exit__(self, kind: type[BaseException] | None, *exc: object) -> None:
+        # Closing on a full disk fails too; that second error must not hide the first.
+        with suppress(OSError) if kind is not None else nullcontext():
+            self.file.close()
+        with suppress(OSError) if kind is not None else nullcontext():
+            self.tensorboard.close()
+
+
+def _row_step(row: str) -> int | None:
+    """The step of a log.csv row, or None for a line that is not one."""
+    try:
+        return int(row.split(",")[0])
+    except ValueError:
+        return None
 
 
 class SilentLog:

@@ -94,7 +94,8 @@ def test_failed_write_leaves_no_file(tmp_path: Path, monkeypatch: pytest.MonkeyP
         write_d4rl(path, _arrays())
     assert written == ["observations"]  # it really failed midway
     assert not path.exists()
-    assert list(path.parent.iterdir()) == []  # no temp file left behind
+    # The file is built in memory first: nothing, not even a temporary file, reached disk.
+    assert not path.parent.exists() or list(path.parent.iterdir()) == []
 
 
 def test_failed_write_keeps_existing_file(tmp_path: Path, monkeypatch: pytest.MonkeyPatch) -> None:
