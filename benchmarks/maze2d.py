@@ -10,7 +10,8 @@ seeds --episode-seed .. + episodes - 1 (cached in the run's eval/ folder). The v
 `iql` is d3rlpy's IQL (IQL's D4RL settings; AntMaze: reward - 1, expectile 0.9,
 temperature 10), trained for --baseline-steps on the same file with the same training seed
 and rolled out on the same episode seeds by the same loop (needs `bash
-benchmarks/setup_d3rlpy.sh`). A variant's score is the mean over training seeds of each
+benchmarks/setup_d3rlpy.sh`). The variants `expert` and `random` are Maze2D's reference
+policies (the waypoint expert and uniform actions) on the same episode seeds. A variant's score is the mean over training seeds of each
 seed's mean episode score, +- the standard error over seeds, for the D4RL plain sum
 ("d4rl") and, for Maze2D, the after-first-arrival score ("sticky", see
 stp/evaluation/scores.py; AntMaze episodes end on arrival, so its one protocol is D4RL's).
@@ -48,7 +49,9 @@ from _stp_runs import evaluated
 from _sweep import LocalJobs, Needs, RayJobs
 
 from stp.data.sources import generate_if_missing
-from stp.evaluation.scores import standard_error
+from stp.envs.maze import MAZE2D_STARTS
+from stp.evaluation.references import reference_rewards
+from stp.evaluation.scores import standard_error, summarize
 from stp.planning.planner import PlannerConfig
 from stp.tasks import get_task
 from stp.training.checkpoint import load_checkpoint
@@ -90,6 +93,8 @@ TRAININGS: dict[str, tuple[str, dict[str, Any]]] = {
     "stp-position-weight-30": ("xy30", {"objective": {"position_weight": 30.0}}),
 }
 BASELINES = ("iql",)  # d3rlpy baselines, trained on the same files (benchmarks/_d3rlpy.py)
+# Maze2D's reference policies (stp/evaluation/references.py): nothing to train.
+REFERENCES = ("expert", "random")
 
 
 def train_config(
@@ -176,7 +181,7 @@ def run_sweep(
     def root(task: str) -> Path:
         return sweep.root or Path("runs") / get_task(task).domain
 
-    planners = [v for v in sweep.variants if v not in BASELINES]
+    planners = [v for v in sweep.variants if v not in (*BASELINES, *REFERENCES)]
 
     def training(variant: str) -> str:
         return variant if variant in TRAININGS else "stp"
@@ -191,7 +196,11 @@ def run_sweep(
         task: train_config(task, sweep.seeds[0], sweep.steps, root(task), base=base)
         for task in sweep.tasks
     }
-    data = {task: jobs.submit(prepared_data, first[task], needs=Needs(cpus=1)) for task in first}
+    trains = planners or any(v in BASELINES for v in sweep.variants)
+    data = {
+        task: jobs.submit(prepared_data, first[task], needs=Needs(cpus=1)) if trains else None
+        for task in first
+    }
     progress = isinstance(jobs, LocalJobs)  # no progress bars from Ray's workers
     runs = {
         key: jobs.submit(trained_run, config, data[key[0]], device, progress, needs=needs)
@@ -200,6 +209,18 @@ def run_sweep(
     evaluations: dict[tuple[str, str], list[Any]] = {}
     for task in sweep.tasks:
         for variant in sweep.variants:
+            if variant in REFERENCES:
+                evaluations[(task, variant)] = [
+                    jobs.submit(
+                        reference_evaluated,
+                        task,
+                        variant,
+                        sweep.episodes,
+                        sweep.episode_seed,
+                        needs=Needs(cpus=1),
+                    )
+                ]
+                continue
             if variant in BASELINES:
                 evaluations[(task, variant)] = [
                     jobs.submit(
@@ -231,6 +252,14 @@ def run_sweep(
     for (task, variant), handles in evaluations.items():
         rows += records(task, variant, jobs.gather(handles), sweep, first[task].environment)
     return rows
+
+
+def reference_evaluated(task: str, policy: str, episodes: int, seed: int) -> dict:
+    """Job: a Maze2D reference policy's episodes, in the fields of an STP evaluation JSON."""
+    spec = get_task(task)
+    rewards = reference_rewards(spec, policy, episodes, seed)
+    summary = summarize(spec, rewards, (rewards > 0).any(axis=1))
+    return {**summary.to_dict(), "train_step": None, "starts": MAZE2D_STARTS}
 
 
 def baseline_evaluated(
@@ -282,7 +311,11 @@ def records(
                 "per_seed": [round(v, 2) for v in per_seed],
                 "success_rate": round(float(np.mean([r["success_rate"] for r in results])), 3),
                 "train_steps": results[0]["train_step"],
-                "preset": "d3rlpy" if variant in BASELINES else "cpu",
+                "preset": "d3rlpy"
+                if variant in BASELINES
+                else "reference"
+                if variant in REFERENCES
+                else "cpu",
                 "date": time.strftime("%Y-%m-%d", time.gmtime()),
                 **({"env": environment} if environment is not None else {}),
                 **({"starts": results[0]["starts"]} if "starts" in results[0] else {}),
@@ -296,7 +329,7 @@ def merge(new: list[dict], path: Path) -> None:
     steps, environment, start rule) in `path`."""
     old = json.loads(path.read_text()) if path.exists() else []
     key = ("task", "variant", "protocol", "episode_seeds", "train_steps", "env", "starts")
-    fresh = {tuple(r[k] for k in key) for r in new}
+    fresh = {tuple(r.get(k) for k in key) for r in new}
     kept = [r for r in old if tuple(r.get(k) for k in key) not in fresh]
     path.parent.mkdir(parents=True, exist_ok=True)
     path.write_text(json.dumps(kept + new, indent=2) + "\n")
@@ -307,7 +340,10 @@ def main() -> None:
     parser.add_argument("--tasks", nargs="+", default=["maze2d-umaze", "maze2d-medium"])
     parser.add_argument("--seeds", nargs="+", type=int, default=[0, 1, 2])
     parser.add_argument(
-        "--variants", nargs="+", default=["stp"], choices=sorted([*VARIANTS, *BASELINES])
+        "--variants",
+        nargs="+",
+        default=["stp"],
+        choices=sorted([*VARIANTS, *BASELINES, *REFERENCES]),
     )
     parser.add_argument("--baseline-steps", type=int, default=20_000, help="gradient steps of iql")
     parser.add_argument("--steps", type=int, default=None, help="training steps (task default)")

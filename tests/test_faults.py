@@ -250,7 +250,12 @@ def test_ctrl_c_during_training_says_how_to_resume(tiny_data_dir: Path, tmp_path
     run = tmp_path / "run"
     argv = [*STP, *map(str, _train_argv(tiny_data_dir, run, 100_000))]
     process = subprocess.Popen(
-        argv, stderr=subprocess.PIPE, text=True, env={**os.environ, "OMP_NUM_THREADS": "1"}
+        argv,
+        stderr=subprocess.PIPE,
+        text=True,
+        env={**os.environ, "OMP_NUM_THREADS": "1"},
+        # A job started in the background by a shell inherits SIGINT ignored; Ctrl-C is not.
+        preexec_fn=lambda: signal.signal(signal.SIGINT, signal.SIG_DFL),
     )
     deadline = time.monotonic() + 120
     while not RunPaths(run).last.exists():  # wait for the first checkpoint, not a sleep

@@ -110,3 +110,24 @@ def test_variants_that_train_differently_get_their_own_run(tmp_path: Path):
     assert (plain.data.maze_paths, arrivals.data.maze_paths) == ("goal", "arrivals")
     # A planner-only variant plays the default run.
     assert maze2d.train_config("maze2d-umaze", 1, 100, tmp_path, "stp-k1") == plain
+
+
+def test_records_merge_by_start_rule_and_environment(tmp_path: Path):
+    """A record replaces only the one with the same key, start rule and environment
+    included; Maze2D records carry no environment and AntMaze's no start rule."""
+    path = tmp_path / "maze2d.json"
+    base = {"task": "maze2d-umaze", "variant": "stp", "protocol": "d4rl",
+            "episode_seeds": "0..49", "train_steps": 6000}  # fmt: skip
+    old = {**base, "starts": "pointmaze", "score_mean": 144.7}
+    ant = {**base, "task": "antmaze-medium-play", "env": "d4rl", "score_mean": 74.7}
+    maze2d.merge([old, ant], path)
+    maze2d.merge([{**base, "starts": "d4rl", "score_mean": 150.0}], path)
+    maze2d.merge([{**base, "starts": "d4rl", "score_mean": 154.8}], path)
+    records = maze2d.json.loads(path.read_text())
+    scores = {(r["task"], r.get("starts")): r["score_mean"] for r in records}
+    assert scores == {
+        ("maze2d-umaze", "pointmaze"): 144.7,
+        ("antmaze-medium-play", None): 74.7,
+        ("maze2d-umaze", "d4rl"): 154.8,
+    }
+    assert len(records) == 3
