@@ -11,10 +11,11 @@ seeds --episode-seed .. + episodes - 1 (cached in the run's eval/ folder). The v
 temperature 10), trained for --baseline-steps on the same file with the same training seed
 and rolled out on the same episode seeds by the same loop (needs `bash
 benchmarks/setup_d3rlpy.sh`). The variants `expert` and `random` are Maze2D's reference
-policies (the waypoint expert and uniform actions) on the same episode seeds. A
-variant's score is the mean over training seeds of each seed's mean episode score, +- the standard error over seeds, for the D4RL plain sum
-("d4rl") and, for Maze2D, the after-first-arrival score ("sticky", see
-stp/evaluation/scores.py; AntMaze episodes end on arrival, so its one protocol is D4RL's).
+policies (the waypoint expert and uniform actions) on the same episode seeds. A variant's
+score is the mean over training seeds of each seed's mean episode score, +- the standard
+error over seeds, for the D4RL plain sum ("d4rl") and, for Maze2D, the after-first-arrival
+score ("sticky", see stp/evaluation/scores.py; AntMaze episodes end on arrival, so its one
+protocol is D4RL's).
 Records are merged into benchmarks/results/<domain>.json (maze2d.json, antmaze.json), one
 per (task, variant, protocol, episode seeds, training steps, AntMaze environment, Maze2D
 start rule), replacing older ones.
