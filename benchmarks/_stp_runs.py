@@ -65,11 +65,8 @@ def evaluated(
     task = get_task(read_config(run_dir).task)
     planner = planner.resolve(task)
     cached = evaluation_path(run_dir, planner.label(), episodes, seed)
-    stale = (
-        task.domain == "maze2d"
-        and cached.exists()
-        and (json.loads(cached.read_text()).get("starts") != MAZE2D_STARTS)
-    )
-    if stale or not cached.exists():
+    result = json.loads(cached.read_text()) if cached.exists() else None
+    if result is None or (task.domain == "maze2d" and result.get("starts") != MAZE2D_STARTS):
         evaluate_run(run_dir, planner, episodes=episodes, seed=seed, progress=False, device=device)
-    return json.loads(cached.read_text())
+        result = json.loads(cached.read_text())
+    return result

@@ -51,8 +51,8 @@ from _sweep import LocalJobs, Needs, RayJobs
 
 from stp.data.sources import generate_if_missing
 from stp.envs.maze import MAZE2D_STARTS
-from stp.evaluation.references import reference_rewards
-from stp.evaluation.scores import standard_error, summarize
+from stp.evaluation.references import reference_summary
+from stp.evaluation.scores import standard_error
 from stp.planning.planner import PlannerConfig
 from stp.tasks import get_task
 from stp.training.checkpoint import load_checkpoint
@@ -257,9 +257,7 @@ def run_sweep(
 
 def reference_evaluated(task: str, policy: str, episodes: int, seed: int) -> dict:
     """Job: a Maze2D reference policy's episodes, in the fields of an STP evaluation JSON."""
-    spec = get_task(task)
-    rewards = reference_rewards(spec, policy, episodes, seed)
-    summary = summarize(spec, rewards, (rewards > 0).any(axis=1))
+    summary = reference_summary(get_task(task), policy, episodes, seed)
     return {**summary.to_dict(), "train_step": None, "starts": MAZE2D_STARTS}
 
 

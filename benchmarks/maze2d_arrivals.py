@@ -24,11 +24,10 @@ from stp.envs.layouts import task_layout
 from stp.evaluation.evaluate import evaluation_path
 from stp.evaluation.references import reference_rewards
 from stp.planning.planner import PlannerConfig
-from stp.tasks import get_task
+from stp.tasks import TaskSpec, get_task
 
 
-def start_cells(task_name: str, episodes: int, seed: int) -> list[tuple[int, int]]:
-    task = get_task(task_name)
+def start_cells(task: TaskSpec, episodes: int, seed: int) -> list[tuple[int, int]]:
     layout = task_layout(task)
     env = task.make_env()
     cells = []
@@ -59,20 +58,22 @@ def main() -> None:
         ]
     )  # (seeds, episodes)
     expert = reference_rewards(task, "expert", args.episodes, args.episode_seed).sum(axis=1)
-    cells = start_cells(args.task, args.episodes, args.episode_seed)
-    steps = task.episode_length
-    lost = steps - stp_returns
+    cells = start_cells(task, args.episodes, args.episode_seed)
+    goal = tuple(task_layout(task).goal_cell)
+    lost = task.episode_length - stp_returns
+    expert_lost = task.episode_length - expert
     rows = []
     for cell in sorted(set(cells)):
         mask = np.array([c == cell for c in cells])
+        stp_off, expert_off = float(lost[:, mask].mean()), float(expert_lost[mask].mean())
         rows.append(
             {
                 "start cell": str(cell),
-                "goal cell": cell == tuple(task_layout(task).goal_cell),
+                "goal cell": cell == goal,
                 "episodes": int(mask.sum()),
-                "STP steps off goal": float(lost[:, mask].mean()),
-                "expert steps off goal": float((steps - expert[mask]).mean()),
-                "STP - expert": float(lost[:, mask].mean() - (steps - expert[mask]).mean()),
+                "STP steps off goal": stp_off,
+                "expert steps off goal": expert_off,
+                "STP - expert": stp_off - expert_off,
                 "share of STP's lost steps": float(lost[:, mask].sum() / lost.sum()),
             }
         )

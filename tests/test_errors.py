@@ -15,6 +15,7 @@ import h5py
 import numpy as np
 import pytest
 import torch
+from cli_errors import one_line_error
 
 from stp.atomic import atomic_write, remove_stale_temporaries, remove_stale_temporaries_in
 from stp.cli import main
@@ -23,17 +24,6 @@ from stp.training import checkpoint as checkpoint_module
 from stp.training.config import TrainConfig, config_to_dict
 from stp.training.run_dir import RunPaths, load_run
 from stp.training.trainer import resume_training, train
-
-
-def one_line_error(argv: list[str], capsys: pytest.CaptureFixture[str]) -> str:
-    with pytest.raises(SystemExit) as exit_info:
-        main(argv)
-    assert exit_info.value.code == 2
-    err = capsys.readouterr().err.strip()
-    assert "Traceback" not in err, err
-    last = err.replace("\r", "\n").splitlines()[-1]  # after any progress bar
-    assert last.startswith("stp: error: "), err
-    return last
 
 
 def trained_tiny(tiny_config: TrainConfig) -> Path:

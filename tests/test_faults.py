@@ -16,6 +16,7 @@ from pathlib import Path
 import h5py
 import numpy as np
 import pytest
+from cli_errors import one_line_error
 
 from stp.cli import main
 from stp.data.d4rl import load_d4rl, write_d4rl
@@ -25,17 +26,6 @@ from stp.training.run_dir import RunPaths, load_run
 from stp.training.trainer import train
 
 STP = [sys.executable, "-m", "stp"]
-
-
-def one_line_error(argv: list[str], capsys: pytest.CaptureFixture[str]) -> str:
-    with pytest.raises(SystemExit) as exit_info:
-        main(argv)
-    assert exit_info.value.code == 2
-    err = capsys.readouterr().err.strip()
-    assert "Traceback" not in err, err
-    last = err.replace("\r", "\n").splitlines()[-1]
-    assert last.startswith("stp: error: "), err
-    return last
 
 
 def _can_mount(tmp_path: Path) -> bool:

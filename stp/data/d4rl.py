@@ -20,6 +20,13 @@ from stp.data.episodes import DatasetError, Episodes
 from stp.storage import check_writable
 
 REQUIRED_KEYS = ("observations", "actions", "rewards", "terminals")
+# What h5py raises on a torn or corrupt file, by where the damage is.
+UNREADABLE_HDF5 = (OSError, RuntimeError, KeyError, ValueError)
+
+
+def unreadable(path: Path | str, error: Exception) -> DatasetError:
+    reason = (str(error).splitlines() or [type(error).__name__])[0]
+    return DatasetError(f"{path}: not a readable HDF5 file ({reason})")
 
 
 def write_d4rl(path: Path | str, arrays: dict[str, np.ndarray], attrs: dict | None = None) -> Path:
@@ -60,9 +67,8 @@ def read_d4rl_arrays(path: Path | str) -> tuple[dict[str, np.ndarray], dict]:
 
             f.visititems(visit)
             attrs = dict(f.attrs)
-    except (OSError, RuntimeError, KeyError, ValueError) as error:  # h5py's corrupt-file errors
-        reason = (str(error).splitlines() or [type(error).__name__])[0]
-        raise DatasetError(f"{path}: not a readable HDF5 file ({reason})") from None
+    except UNREADABLE_HDF5 as error:
+        raise unreadable(path, error) from None
     return arrays, attrs
 
 
@@ -76,8 +82,9 @@ def check_array(path: Path | str, key: str, value: np.ndarray, per_step: bool) -
             f"{path}: '{key}' holds {value.dtype} values; it must hold real numbers "
             "(float, int or bool)"
         )
-    shape_ok = value.ndim == 1 or (value.ndim == 2 and value.shape[1] == 1)
-    if not per_step:
+    if per_step:
+        shape_ok = value.ndim == 1 or (value.ndim == 2 and value.shape[1] == 1)
+    else:
         shape_ok = value.ndim == 2 and value.shape[1] >= 1
     if not shape_ok:
         wanted = "(steps,)" if per_step else "(steps, dim)"
@@ -89,9 +96,8 @@ def read_d4rl_attrs(path: Path | str) -> dict:
     try:
         with h5py.File(path, "r") as f:
             return dict(f.attrs)
-    except (OSError, RuntimeError, KeyError, ValueError) as error:
-        reason = (str(error).splitlines() or [type(error).__name__])[0]
-        raise DatasetError(f"{path}: not a readable HDF5 file ({reason})") from None
+    except UNREADABLE_HDF5 as error:
+        raise unreadable(path, error) from None
 
 
 def load_d4rl(path: Path | str) -> Episodes:

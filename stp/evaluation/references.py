@@ -44,10 +44,14 @@ def reference_rewards(task: TaskSpec, policy: str, episodes: int, seed: int = 0)
     return rewards
 
 
+def reference_summary(task: TaskSpec, policy: str, episodes: int, seed: int = 0) -> ScoreSummary:
+    """One reference policy's scores over `episodes` evaluation episodes."""
+    rewards = reference_rewards(task, policy, episodes, seed)
+    return summarize(task, rewards, (rewards > 0).any(axis=1))
+
+
 def reference_returns(task: TaskSpec, episodes: int, seed: int = 0) -> dict[str, ScoreSummary]:
     """{"expert": ..., "random": ...} over `episodes` evaluation episodes each."""
-    results: dict[str, ScoreSummary] = {}
-    for policy in REFERENCE_POLICIES:
-        rewards = reference_rewards(task, policy, episodes, seed)
-        results[policy] = summarize(task, rewards, (rewards > 0).any(axis=1))
-    return results
+    return {
+        policy: reference_summary(task, policy, episodes, seed) for policy in REFERENCE_POLICIES
+    }
