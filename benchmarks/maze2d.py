@@ -2,8 +2,8 @@
 
 For every task x training seed, STP is trained once with the task's defaults (cached under
 --root as `<task>-seed<S>`); a variant that trains differently gets its own run,
-`<task>-<name>-seed<S>` (`stp-arrivals`: the earlier pipeline, the controller's
-arrival-to-arrival episodes and sparse critic target; `stp-position-weight-10`: x, y
+`<task>-<name>-seed<S>` (`stp-arrivals`: trained on the controller's
+arrival-to-arrival episodes with the sparse critic target; `stp-position-weight-10`: x, y
 weighted 10 : 1 in the shortcut loss; `stp-position-weight-1`: the paper's plain MSE,
 AntMaze's cpu-preset default being 30 : 1). Then each planner variant is evaluated on episode
 seeds --episode-seed .. + episodes - 1 (cached in the run's eval/ folder). The variant
@@ -72,6 +72,7 @@ VARIANTS: dict[str, PlannerConfig] = {
     "stp": PlannerConfig(),
     "stp-no-warm-start": PlannerConfig(warm_start=False),
     "stp-no-psi": PlannerConfig(feasibility=False),
+    "stp-psi-any": PlannerConfig(feasibility_mode="any"),
     "stp-psi-count": PlannerConfig(feasibility_mode="count"),
     "stp-psi-prefix": PlannerConfig(feasibility_mode="prefix"),
     "stp-k1": PlannerConfig(sampling_steps=1),
@@ -310,6 +311,7 @@ def records(
                 "per_seed": [round(v, 2) for v in per_seed],
                 "success_rate": round(float(np.mean([r["success_rate"] for r in results])), 3),
                 "train_steps": results[0]["train_step"],
+                **({"planner": planner_label(results[0])} if "planner" in results[0] else {}),
                 "preset": "d3rlpy"
                 if variant in BASELINES
                 else "reference"
@@ -321,6 +323,11 @@ def records(
             }
         )
     return out
+
+
+def planner_label(result: dict) -> str:
+    """The resolved planner an evaluation JSON was made with, e.g. K2-C30-warm-fea5prefix."""
+    return PlannerConfig(**result["planner"]).label()
 
 
 def merge(new: list[dict], path: Path) -> None:

@@ -9,10 +9,13 @@ from __future__ import annotations
 
 from collections.abc import Callable
 from dataclasses import dataclass, field
+from typing import Literal
 
 import gymnasium as gym
 
 D4RL_URL = "http://rail.eecs.berkeley.edu/datasets/offline_rl"  # D4RL's dataset server
+
+FeasibilityMode = Literal["any", "prefix", "count"]  # Psi's rules, see envs/maze.py
 
 
 @dataclass(frozen=True)
@@ -47,6 +50,8 @@ class TaskSpec:
     # x, y weight in the shortcut loss under the cpu preset (see ShortcutObjectiveConfig)
     position_weight: float = 1.0
     velocity_dims: tuple[int, ...] = ()  # observation dims zeroed where a plan rests (mazes)
+    # Psi's rule when --feasibility-mode is not given (see PlannerConfig.feasibility_mode)
+    feasibility_mode: FeasibilityMode = "any"
     env_kwargs: dict = field(default_factory=dict)  # extra gym.make arguments
     # AntMaze only: "d4rl" (D4RL's ant and maze, where D4RL's files and ours were
     # recorded) or "gymnasium-robotics" (where Minari's were); a run records which.

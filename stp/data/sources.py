@@ -423,7 +423,7 @@ def _check_recorded_in_d4rl_antmaze(task: TaskSpec, attrs: dict, path: Path) -> 
     """A file of ours records its AntMaze; one from gymnasium-robotics' ant is refused."""
     if "generator" in attrs and attrs.get("environment") != "d4rl":
         raise DatasetError(
-            f"{path}: collected in gymnasium-robotics' AntMaze by an earlier stp, not in "
+            f"{path}: collected in gymnasium-robotics' AntMaze by stp's 0.1 generator, not in "
             f"D4RL's, where {task.name} is evaluated; delete it and run "
             f"`stp data generate {task.name}`"
         )

@@ -173,7 +173,7 @@ def feasibility_penalty(layout: MazeLayout, xy: np.ndarray, mode: str = "any") -
     and when none is feasible the critic alone chooses. "prefix": the same, plus the share
     of the plan's path after its first wall contact (in (1, 2] for a plan that touches),
     so that when none is feasible the plan that stays clear longest wins. "count": the
-    number of plan tokens whose centre lies in a wall (the earlier rule, for comparison).
+    number of plan tokens whose centre lies in a wall (an ablation).
     """
     if mode == "count":
         return layout.in_wall(xy).sum(axis=-1).astype(np.float64)

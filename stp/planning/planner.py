@@ -17,7 +17,6 @@ import math
 import sys
 from dataclasses import dataclass
 from functools import cached_property
-from typing import Literal
 
 import numpy as np
 import torch
@@ -26,7 +25,7 @@ from stp.envs.layouts import task_layout
 from stp.envs.maze import feasibility_penalty
 from stp.planning.compiled import CompiledShortcut
 from stp.planning.sampler import sample_plans, warm_start
-from stp.tasks import TaskSpec
+from stp.tasks import FeasibilityMode, TaskSpec
 from stp.training.run_dir import TrainedRun
 
 # K beyond this is a typo, not a setting: it is K network calls per decision.
@@ -46,8 +45,9 @@ class PlannerConfig:
     feasibility_weight: float = 5.0  # lambda_fea
     # Psi: "any" = 1 if the plan's path (agent radius included) touches a wall, the paper's
     # "should not be selected"; "prefix" = the same, and among plans that all touch, the
-    # one that stays clear longest wins; "count" = plan tokens inside walls (earlier rule).
-    feasibility_mode: Literal["any", "prefix", "count"] = "any"
+    # one that stays clear longest wins; "count" = plan tokens inside walls. Default: the
+    # task's.
+    feasibility_mode: FeasibilityMode | None = None
     noise_seed: int = 0  # sampling-noise seed of environment 0 (environment j: noise_seed + j)
     # torch.compile the shortcut model (same plans within float rounding): faster per
     # call after a one-time compile of seconds to a minute; eager where compiling fails.
@@ -64,11 +64,13 @@ class PlannerConfig:
         _require(0 <= self.noise_seed < 2**32, "--noise-seed in [0, 2^32)")
 
     def resolve(self, task: TaskSpec) -> PlannerConfig:
-        """K and C filled from `task` where not given: the one place they are defaulted."""
+        """K, C and Psi's rule filled from `task` where not given: the one place they are
+        defaulted."""
         return dataclasses.replace(
             self,
             sampling_steps=self.sampling_steps or task.sampling_steps,
             candidates=self.candidates or task.candidates,
+            feasibility_mode=self.feasibility_mode or task.feasibility_mode,
         )
 
     def from_episode(self, first: int) -> PlannerConfig:
@@ -143,12 +145,12 @@ class STPPlanner:
         action_low: np.ndarray,
         action_high: np.ndarray,
     ):
-        if config.sampling_steps is None or config.candidates is None:
-            config = config.resolve(run.task)
+        config = config.resolve(run.task)
         self.run = run
         self.config = config
         self.steps: int = config.sampling_steps  # type: ignore[assignment]
         self.candidates: int = config.candidates  # type: ignore[assignment]
+        self.feasibility_mode: FeasibilityMode = config.feasibility_mode or "any"
         self.model = run.networks.sampling_model
         if config.compile:
             self.model = CompiledShortcut(self.model)
@@ -231,9 +233,9 @@ class STPPlanner:
         plans_raw = self.run.normalizer.unnormalize(plans).view(n, c, h, -1)
         feasible = None
         if self.layout is not None:
-            mode = self.config.feasibility_mode
             # The wall map is checked in numpy: the one copy back besides the actions.
-            penalty = feasibility_penalty(self.layout, plans_raw[..., :2].cpu().numpy(), mode)
+            xy = plans_raw[..., :2].cpu().numpy()
+            penalty = feasibility_penalty(self.layout, xy, self.feasibility_mode)
             feasible = penalty == 0
             self.decisions += n
             self.decisions_without_feasible += int((~feasible.any(axis=1)).sum())

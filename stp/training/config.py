@@ -32,7 +32,7 @@ class DataConfig:
     # Mazes: "goal" cuts paths that end at the evaluation goal and plans that rest there
     # (data/maze_paths.py; AntMaze: plans and critic learn only from the episodes that
     # reach it, up to the arrival, the inverse dynamics from all); "arrivals" keeps the
-    # file's episodes (Maze2D: with the earlier critic target, gamma 0.99 on the reward).
+    # file's episodes (Maze2D: with gamma 0.99 on the 0/1 reward as the critic target).
     maze_paths: Literal["goal", "arrivals"] = "goal"
 
 

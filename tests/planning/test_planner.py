@@ -1,5 +1,7 @@
 """K-step sampling, warm starts and the batched planning step (selection and actions)."""
 
+import dataclasses
+
 import numpy as np
 import pytest
 import torch
@@ -182,6 +184,31 @@ def test_feasibility_penalty_flips_the_choice(monkeypatch, feasibility):
     assert np.abs(raw).max() > 1.0  # the clip matters here
     np.testing.assert_allclose(step.actions, np.clip(raw, -1.0, 1.0))
     assert step.actions.dtype == np.float64
+
+
+# Both touch a wall: THROUGH at once (critic 1.0), LATE only on its last segment (0.5).
+LATE = [(3, 1), (3, 2), (3, 3), (2, 2)]
+
+
+@pytest.mark.parametrize(
+    "task_mode,option,chosen", [("any", None, 0), ("prefix", None, 1), ("prefix", "any", 0)]
+)
+def test_psi_rule_defaults_to_the_tasks_and_an_option_overrides_it(
+    monkeypatch, task_mode, option, chosen
+):
+    run = make_run()
+    run.task = dataclasses.replace(run.task, feasibility_mode=task_mode)
+    run.networks.critic = LastVyCritic()
+    run.networks.inverse_dynamics = ScaledDisplacement()
+    plans = torch.tensor([hand_plan(THROUGH, 1.0), hand_plan(LATE, 0.5)], dtype=torch.float32)
+    monkeypatch.setattr(planner_module, "sample_plans", FakeSampler(plans))
+    config = PlannerConfig(candidates=2, feasibility_mode=option)
+    planner = STPPlanner(run, config, -np.ones(ACT), np.ones(ACT))
+    step = planner.act(START)
+    assert planner.config.feasibility_mode == (option or task_mode)
+    assert step.feasible.tolist() == [[False, False]]
+    assert step.best.tolist() == [chosen]  # prefix: the plan clear for longer wins
+    assert planner.config.label().endswith("fea5" if chosen == 0 else "fea5prefix")
 
 
 def test_no_penalty_outside_maze2d(monkeypatch):

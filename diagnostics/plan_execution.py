@@ -12,7 +12,7 @@ The behaviour ant is not part of the method (an offline agent has no such contro
 it only separates the two failure causes. Use episode seeds other than the reported
 ones (the default 1000 on) for such choices.
 
-    python benchmarks/plan_execution.py runs/antmaze-24k/antmaze-medium-play-seed0 \
+    python diagnostics/plan_execution.py runs/antmaze/antmaze-medium-play-seed0 \
         --executor behaviour --episodes 20
 """
 

@@ -15,7 +15,7 @@ mean squared error on training tuples (the data's action noise is N(0, 0.2^2)).
 same tuples; `--save-into DIR` then writes a copy of the run with that model in place,
 so the planner can be evaluated with it (`stp evaluate DIR`).
 
-    python benchmarks/inverse_dynamics.py runs/antmaze-24k/antmaze-medium-play-seed0 \
+    python diagnostics/inverse_dynamics.py runs/antmaze/antmaze-medium-play-seed0 \
         --behaviour --train-steps 20000 --batch-size 256 --lr 1e-3
 """
 

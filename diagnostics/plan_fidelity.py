@@ -4,10 +4,9 @@ Draws windows from the run's own training data, samples plans from noise (K step
 warm start) conditioned on each window's first state, and compares the plans' x, y with
 the windows': the move from s_k at a few tokens, the error against the data at each,
 and the mean move per token. A model whose plans follow its data moves about as far as
-the data does; one whose positions are not tied to s_k jumps farther (see RESULTS.md,
-AntMaze-Medium-Play).
+the data does; one whose positions are not tied to s_k jumps farther.
 
-    python benchmarks/plan_fidelity.py runs/antmaze-24k/antmaze-medium-play-seed0
+    python diagnostics/plan_fidelity.py runs/antmaze/antmaze-medium-play-seed0
 """
 
 from __future__ import annotations

@@ -1,0 +1,93 @@
+"""The documents say what the records and the code say, and nothing about how they were made."""
+
+from __future__ import annotations
+
+import re
+import subprocess
+import sys
+from pathlib import Path
+
+import pytest
+
+REPO = Path(__file__).resolve().parents[1]
+PACKAGE = REPO / "stp"
+
+# Words that tell the project's own history instead of what it does. pytest's
+# `scope="session"` and the like stay allowed: only a numbered or "this" session is caught.
+HISTORY = re.compile(
+    r"\bsessions? \d|\bthis session\b|\bsuperseded\b|\bearlier (pipeline|rule|default)\b"
+    r"|\bbefore session\b|\bwork rounds?\b|\bruns/ab-|\.cache/stp/old-",
+    re.IGNORECASE,
+)
+
+
+def tracked_text_files() -> list[Path]:
+    listed = subprocess.run(
+        ["git", "ls-files", "-z"], cwd=REPO, capture_output=True, text=True, check=False
+    )
+    if listed.returncode != 0:
+        pytest.skip("not a git checkout")
+    files = [REPO / name for name in listed.stdout.split("\0") if name]
+    keep = (".py", ".md", ".json", ".toml", ".sh", ".txt", ".cfg", ".yaml", ".yml", "")
+    return [f for f in files if f.suffix in keep and f.is_file()]
+
+
+def test_no_file_tells_the_projects_history():
+    found = []
+    for path in tracked_text_files():
+        if path == Path(__file__).resolve():
+            continue
+        try:
+            text = path.read_text()
+        except UnicodeDecodeError:
+            continue
+        for number, line in enumerate(text.splitlines(), 1):
+            if HISTORY.search(line):
+                found.append(f"{path.relative_to(REPO)}:{number}: {line.strip()[:100]}")
+    assert not found, "history words; say what the project does instead:\n" + "\n".join(found)
+
+
+def test_history_check_catches_a_session_number_but_not_pytest_scopes():
+    assert HISTORY.search("measured in session 12")
+    assert HISTORY.search("superseded by the new table")
+    assert not HISTORY.search('@pytest.fixture(scope="session")')
+
+
+def test_readme_and_results_are_what_the_records_generate():
+    report = REPO / "benchmarks" / "report.py"
+    done = subprocess.run(
+        [sys.executable, str(report), "--check"], capture_output=True, text=True, check=False
+    )
+    assert done.returncode == 0, done.stderr
+
+
+def test_readme_stays_short():
+    assert len((REPO / "README.md").read_text().splitlines()) <= 200
+
+
+def layout_modules() -> set[str]:
+    """The modules README's layout block names, as paths under stp/."""
+    text = (REPO / "README.md").read_text()
+    block = text[text.index("<!-- layout -->") : text.index("<!-- layout end -->")]
+    named, folder = set(), ""
+    for line in block.splitlines():
+        if line.startswith(("tests/", "benchmarks/", "docs/")):
+            break
+        tokens = line.split()
+        if not tokens or not line.startswith("  "):
+            continue
+        if tokens[0].endswith("/"):
+            folder, tokens = tokens[0], tokens[1:]
+        elif not line.startswith("   "):
+            folder = ""  # a top-level module line
+        named |= {folder + t for t in tokens if t.endswith(".py")}
+    return named
+
+
+def test_readme_layout_names_every_module():
+    modules = {
+        str(p.relative_to(PACKAGE)) for p in PACKAGE.rglob("*.py") if p.name != "__init__.py"
+    }
+    named = layout_modules()
+    assert not modules - named, f"README's layout misses {sorted(modules - named)}"
+    assert not named - modules, f"README's layout names missing {sorted(named - modules)}"
