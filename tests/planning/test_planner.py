@@ -64,14 +64,14 @@ def test_sample_plans_rejects_zero_steps():
 # --- planner ---------------------------------------------------------------------------
 
 
-def make_run(seed: int = 0) -> TrainedRun:
+def make_run(seed: int = 0, normalizer: Normalizer | None = None) -> TrainedRun:
     torch.manual_seed(seed)
     model = ModelConfig(hidden=16, depth=1, heads=2, critic_hidden=16, id_hidden=16)
     networks = STPNetworks(OBS, ACT, HORIZON, model, relative_xy=True).eval()
     return TrainedRun(
         task=get_task("maze2d-umaze"),
         networks=networks,
-        normalizer=Normalizer(np.zeros(OBS, np.float32), np.ones(OBS, np.float32)),
+        normalizer=normalizer or Normalizer(np.zeros(OBS, np.float32), np.ones(OBS, np.float32)),
         horizon=HORIZON,
         stride=15,
         step=0,
@@ -184,6 +184,62 @@ def test_feasibility_penalty_flips_the_choice(monkeypatch, feasibility):
     assert np.abs(raw).max() > 1.0  # the clip matters here
     np.testing.assert_allclose(step.actions, np.clip(raw, -1.0, 1.0))
     assert step.actions.dtype == np.float64
+
+
+# Scaled by 10, every U-Maze plan lands near (0, 0), inside the wall cell (2, 2): a wall
+# check on normalised plans would call both candidates infeasible.
+WIDE = Normalizer(np.array([0.3, -0.2, 0.1, 0.0], np.float32), np.full(OBS, 10.0, np.float32))
+
+
+def test_walls_are_checked_in_raw_xy_and_warm_starts_in_normalised_space(monkeypatch):
+    run = make_run(normalizer=WIDE)
+    run.networks.critic = LastVyCritic()
+    run.networks.inverse_dynamics = ScaledDisplacement()
+    raw = torch.tensor([hand_plan(THROUGH, 1.0), hand_plan(AROUND, 0.5)])
+    sampler = FakeSampler(WIDE.normalize(raw))  # the model works in normalised space
+    monkeypatch.setattr(planner_module, "sample_plans", sampler)
+    planner = STPPlanner(run, PlannerConfig(candidates=2), -np.ones(ACT), np.ones(ACT))
+    first = planner.act(START)
+    assert first.feasible.tolist() == [[False, True]]
+    assert first.best.tolist() == [1]  # around the U, although the critic prefers through
+    np.testing.assert_allclose(first.candidates[0, 1, 1:], raw[1, 1:], atol=1e-5)  # raw out
+    ((state, next_state),) = run.networks.inverse_dynamics.inputs  # normalised in
+    torch.testing.assert_close(state, WIDE.normalize(torch.as_tensor(START))[0:1])
+    torch.testing.assert_close(next_state, WIDE.normalize(raw[1:2, 1]))
+
+    planner.act(START)
+    (noise,) = twin_noise(0, 1, (2, HORIZON, OBS), 2)[1:]
+    previous = WIDE.normalize(torch.as_tensor(first.candidates[0, 1]))
+    torch.testing.assert_close(
+        sampler.calls[1]["x_start"], 0.7 * noise + 0.3 * previous, atol=1e-5, rtol=1e-5
+    )
+
+
+class AffineVelocity(nn.Module):
+    """A shortcut model whose velocity depends on x, t, d and the state (never zero)."""
+
+    def forward(self, x, t, d, state):
+        return 0.5 * x + t[:, None, None] - d[:, None, None] + state[:, None, :]
+
+
+def test_real_velocity_plans_are_unnormalised_once_with_the_state_as_token_zero():
+    run = make_run(normalizer=WIDE)
+    planner = STPPlanner(
+        run, PlannerConfig(candidates=3, sampling_steps=2), -np.ones(ACT), np.ones(ACT)
+    )
+    planner.model = AffineVelocity()
+    obs = np.array([obs_at(1, 1, 0.2, -0.1)], dtype=np.float32)
+    step = planner.act(obs)
+    (noise,) = twin_noise(0, 1, (3, HORIZON, OBS), 1)
+    state = WIDE.normalize(torch.as_tensor(obs))
+    x = noise.clone()
+    for i in range(2):  # K = 2 Euler steps of d = 1/2 from t = 0, token 0 held at the state
+        x[:, 0] = state
+        t, d = torch.full((3,), i / 2), torch.full((3,), 0.5)
+        x = x + 0.5 * AffineVelocity()(x, t, d, state.expand(3, -1))
+    x[:, 0] = state
+    np.testing.assert_allclose(step.candidates[0], WIDE.unnormalize(x).numpy(), atol=1e-4)
+    assert np.abs(step.candidates[0, :, 1:] - step.candidates[0, :, :1]).max() > 1.0  # it moved
 
 
 # Both touch a wall: THROUGH at once (critic 1.0), LATE only on its last segment (0.5).
