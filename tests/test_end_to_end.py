@@ -35,6 +35,28 @@ def test_train_then_evaluate_is_reproducible(tiny_config: TrainConfig):
     assert np.isclose(first.score_mean, expected.mean())
 
 
+def test_evaluation_does_not_depend_on_how_episodes_are_batched(tiny_config, monkeypatch):
+    import stp.evaluation.evaluate as evaluate_module
+
+    run_dir = train(tiny_config, progress=False)
+    drawn: list[list[np.ndarray]] = []
+    monkeypatch.setattr(
+        evaluate_module, "plot_rollouts", lambda layout, paths, *rest: drawn.append(paths)
+    )
+    returns = []
+    for parallel in (1, 3):
+        _, out = evaluate_run(
+            run_dir, PlannerConfig(candidates=3), episodes=3, parallel=parallel, progress=False
+        )
+        returns.append(json.loads(out.read_text())["returns"])
+    assert returns[0] == returns[1]
+    assert len(drawn) == 2 and len(drawn[0]) == 3
+    # Not bit for bit: float32 matmuls over 1 and 3 environments' plans round differently
+    # (1e-10 in positions, up to 1e-6 in velocities here), so paths agree to rounding.
+    for one, three in zip(*drawn, strict=True):
+        np.testing.assert_allclose(one, three, rtol=0, atol=1e-5)
+
+
 def test_cli_train_and_evaluate(tiny_config: TrainConfig, capsys):
     # Model sizes are not CLI flags; the cpu preset at H=4 keeps this fast enough.
     run_dir = tiny_config.run_dir
