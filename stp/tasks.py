@@ -7,6 +7,7 @@ Reference returns are D4RL's, used for the normalised score 100 * (R - min) / (m
 
 from __future__ import annotations
 
+import warnings
 from collections.abc import Callable
 from dataclasses import dataclass, field
 from typing import Literal
@@ -93,8 +94,18 @@ def _make_kitchen(spec: TaskSpec) -> gym.Env:
     return make_kitchen_env(spec.env_id, spec.episode_length, **spec.env_kwargs)
 
 
+ADROIT_REWARD_NOTE = (
+    "gymnasium-robotics changed the dense rewards of AdroitHand{Door,Hammer,Relocate}-v1 in "
+    "its 1.2.1 without a new version (its PR 220), so returns may not compare with those "
+    "recorded under 1.2.0 or with D4RL's reference returns"
+)
+
+
 def _make_gym(spec: TaskSpec) -> gym.Env:
     import gymnasium_robotics
+
+    if spec.domain == "adroit" and not spec.env_id.startswith("AdroitHandPen"):
+        warnings.warn(ADROIT_REWARD_NOTE, stacklevel=2)  # once per process
 
     gym.register_envs(gymnasium_robotics)
     return gym.make(spec.env_id, max_episode_steps=spec.episode_length, **spec.env_kwargs)

@@ -5,6 +5,7 @@ from __future__ import annotations
 import csv
 import dataclasses
 import json
+import os
 import shutil
 import signal
 import subprocess
@@ -70,6 +71,7 @@ def test_resume_after_kill_matches_an_uninterrupted_run(tiny_config: TrainConfig
         [sys.executable, "-c", script, str(config_file)],
         stdout=subprocess.DEVNULL,
         stderr=subprocess.PIPE,
+        env={**os.environ, "OMP_NUM_THREADS": "1"},  # the same thread count as this process
     )
     last = RunPaths(killed).last
     deadline = time.time() + 120
@@ -86,17 +88,17 @@ def test_resume_after_kill_matches_an_uninterrupted_run(tiny_config: TrainConfig
     # A kill during a write can leave its temporary file; the resume removes it.
     resume_training(killed, progress=False)
     assert not list(last.parent.glob(".*.tmp*"))
-    ref_rows = {r["step"]: r for r in read_log(reference)}
-    resumed_rows = {r["step"]: r for r in read_log(killed)}
-    assert resumed_rows["400"]
-    for key in ("loss_fm", "loss_sc", "loss_critic", "loss_id"):
-        assert float(resumed_rows["400"][key]) == pytest.approx(
-            float(ref_rows["400"][key]), rel=1e-4, abs=1e-6
-        )
+    ref_rows, resumed_rows = read_log(reference), read_log(killed)
+    steps = [r["step"] for r in resumed_rows]
+    assert steps == [r["step"] for r in ref_rows], "each logged step once, in order"
+    losses = ("loss_fm", "loss_sc", "loss_critic", "loss_id")
+    assert [resumed_rows[-1][k] for k in losses] == [ref_rows[-1][k] for k in losses]
+    # On the CPU a resumed run is the uninterrupted one bit for bit.
     ref_state = load_checkpoint(RunPaths(reference).last)["networks"]
     new_state = load_checkpoint(last)["networks"]
+    assert ref_state.keys() == new_state.keys()
     for name, tensor in ref_state.items():
-        torch.testing.assert_close(new_state[name], tensor, rtol=1e-4, atol=1e-5)
+        assert torch.equal(new_state[name], tensor), name
 
 
 def test_checkpoint_of_another_task_or_shape_is_refused(tiny_config: TrainConfig):
@@ -162,7 +164,7 @@ def test_resume_with_more_steps_extends_a_finished_run(tiny_config: TrainConfig)
     for (name, a), b in zip(
         extended.state_dict().items(), reference.state_dict().values(), strict=True
     ):
-        torch.testing.assert_close(a, b, rtol=1e-4, atol=1e-5, msg=name)
+        assert torch.equal(a, b), name  # bit for bit on the CPU
     with pytest.raises(ValueError, match="already at step 30; --steps must be at least that"):
         resume_training(run_dir, steps=10, progress=False)
     assert read_config(run_dir).steps == 30  # the refused call changed nothing
