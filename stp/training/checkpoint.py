@@ -1,13 +1,33 @@
-"""Atomic checkpoints: a killed run never leaves a half-written file behind."""
+"""The checkpoint format, in one place: what a checkpoint holds, how it is written
+atomically (a killed run never leaves a half-written file behind), read back and checked.
+
+A checkpoint is a dict: `meta` (the facts resuming and planning need, below), `config`
+(the resolved TrainConfig), `networks`, `optimizer`, `generator` (rank 0's; `generators`
+holds every rank's under torchrun), `normalizer` and `return_scaler`.
+"""
 
 from __future__ import annotations
 
+import sys
 from pathlib import Path
-from typing import Any
+from typing import TYPE_CHECKING, Any
 
 import torch
 
 from stp.atomic import atomic_write
+from stp.training.config import TrainConfig, config_to_dict
+from stp.training.distributed import rank_seed
+
+if TYPE_CHECKING:
+    from stp.data.windows import WindowDataset
+    from stp.models.networks import STPNetworks
+    from stp.tasks import TaskSpec
+
+# What every checkpoint's meta says; one without them was not written by this stp.
+META_KEYS = (
+    "task", "obs_dim", "action_dim", "horizon", "stride", "relative_xy", "data_fingerprint",
+    "step_conditioned", "min_trained_step", "world_size", "generator_device", "step",
+)  # fmt: skip
 
 
 class CheckpointError(ValueError):
@@ -48,24 +68,64 @@ def load_checkpoint(path: Path) -> dict[str, Any]:
         raise CheckpointError(f"{path}: not a readable stp checkpoint ({error})") from None
     if not isinstance(payload, dict) or "meta" not in payload:
         raise CheckpointError(f"{path}: not an stp checkpoint (no 'meta' entry)")
-    return _upgrade(payload)
-
-
-def _upgrade(payload: dict[str, Any]) -> dict[str, Any]:
-    """Checkpoints of stp 0.1 before the shortcut model was renamed load as today's."""
-    renames = {"ema_planner.": "ema_shortcut_model.", "planner.": "shortcut_model."}
-    networks = {}
-    for key, value in payload["networks"].items():
-        old = next((o for o in renames if key.startswith(o)), None)
-        networks[renames[old] + key[len(old) :] if old else key] = value
-    payload["networks"] = networks
-    objective = payload["config"]["objective"]
-    payload["meta"].setdefault("step_conditioned", objective["lambda_sc"] > 0)
-    payload["meta"].setdefault("min_trained_step", 2 * objective["min_step"])
-    # Checkpoints from before data-parallel training and --device: one process, on the CPU.
-    payload["meta"].setdefault("world_size", 1)
-    payload["meta"].setdefault("generator_device", "cpu")
+    missing = [key for key in META_KEYS if key not in payload["meta"]]
+    if missing:
+        raise CheckpointError(
+            f"{path}: written by another stp version (no {', '.join(missing)} in its meta); "
+            "train the run again with this one"
+        )
     return payload
+
+
+def run_meta(
+    task: TaskSpec,
+    config: TrainConfig,
+    dataset: WindowDataset,
+    data_fingerprint: str,
+    world_size: int,
+    generator_device: str,
+) -> dict[str, Any]:
+    """A run's meta, less its step: what it is, and what planning and resuming need."""
+    return {
+        "task": task.name,
+        "obs_dim": dataset.obs_dim,
+        "action_dim": dataset.action_dim,
+        "horizon": config.horizon,
+        "stride": config.stride,
+        "relative_xy": task.relative_xy,
+        "data_fingerprint": data_fingerprint,
+        # What inference needs to know about the objective, so planning never reads it.
+        "step_conditioned": config.objective.lambda_sc > 0,
+        "min_trained_step": 2 * config.objective.min_step,
+        # How it was trained: resuming needs the same world size (one generator per rank).
+        "world_size": world_size,
+        "generator_device": generator_device,
+    }
+
+
+def checkpoint_payload(
+    meta: dict[str, Any],
+    config: TrainConfig,
+    networks: STPNetworks,
+    optimizer: torch.optim.Optimizer,
+    dataset: WindowDataset,
+    generators: list[torch.Tensor],
+) -> dict[str, Any]:
+    """What `save_checkpoint` writes: enough to resume exactly and to plan.
+
+    `generators` holds every rank's generator state; rank 0's is also `generator`, so a
+    one-process checkpoint has no `generators`.
+    """
+    return {
+        "meta": meta,
+        "config": config_to_dict(config),
+        "networks": networks.state_dict(),
+        "optimizer": optimizer.state_dict(),
+        "generator": generators[0],
+        **({"generators": generators} if len(generators) > 1 else {}),
+        "normalizer": dataset.normalizer.state_dict(),
+        "return_scaler": dataset.return_scaler.state_dict(),
+    }
 
 
 def check_compatible(
@@ -93,11 +153,34 @@ def check_compatible(
             "but this data gives "
             f"obs_dim={obs_dim} H={horizon}; start a new run directory"
         )
-    # Checkpoints written before fingerprints existed carry none and are let through.
-    trained_on = meta.get("data_fingerprint")
-    if trained_on is not None and trained_on != data_fingerprint:
+    trained_on = meta["data_fingerprint"]
+    if trained_on != data_fingerprint:
         raise CheckpointError(
             f"{path}: checkpoint was trained on other data (fingerprint {trained_on}, this data "
             f"{data_fingerprint}): the dataset changed since the run started; resume with "
             "its original data or start a new run directory"
+        )
+
+
+def restore_generator(
+    generator: torch.Generator, payload: dict[str, Any], seed: int, rank: int
+) -> None:
+    """This rank's saved generator state; on another kind of device, a fresh stream.
+
+    A CPU generator's state does not fit a CUDA one (or the reverse), so a run resumed on
+    another device type goes on with a generator seeded from (seed, rank, step), and says so.
+    """
+    meta = payload["meta"]
+    if meta["generator_device"] == generator.device.type:
+        states = payload.get("generators") or [payload["generator"]]
+        generator.set_state(states[rank])
+        return
+    generator.manual_seed(rank_seed(seed, rank, meta["step"]))
+    if rank == 0:
+        print(
+            f"note: this run's random generator was on {meta['generator_device']}, this one is "
+            f"on {generator.device.type}; from step {meta['step']} batches and noise come "
+            "from a new stream of the same seed (the run goes on, but not bit for bit as it "
+            f"would on {meta['generator_device']})",
+            file=sys.stderr,
         )

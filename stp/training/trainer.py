@@ -17,20 +17,17 @@ rank's generator, so a run resumes exactly under the same world size.
 
 from __future__ import annotations
 
-import csv
 import math
 import sys
-import time
-from contextlib import ExitStack, nullcontext, suppress
+from contextlib import ExitStack
 from dataclasses import dataclass
 from pathlib import Path
 from typing import Any
 
 import torch
-from torch.utils.tensorboard import SummaryWriter
 from tqdm import tqdm
 
-from stp.atomic import atomic_write, remove_stale_temporaries_in
+from stp.atomic import remove_stale_temporaries_in
 from stp.data.checks import check_task_dimensions, check_windows
 from stp.data.episodes import Episodes
 from stp.data.sources import load_training_episodes
@@ -44,17 +41,20 @@ from stp.tasks import TaskSpec
 from stp.training.checkpoint import (
     CheckpointError,
     check_compatible,
+    checkpoint_payload,
+    restore_generator,
+    run_meta,
     save_checkpoint,
 )
 from stp.training.config import (
     DataConfig,
     TrainConfig,
-    config_to_dict,
     is_resolved,
     resolve_config,
     run_task,
 )
 from stp.training.distributed import Ranks, process_group, rank_seed
+from stp.training.logs import SilentLog, TrainingLog
 from stp.training.replicas import Replicas
 from stp.training.run_dir import (
     RunPaths,
@@ -65,8 +65,6 @@ from stp.training.run_dir import (
     write_config,
 )
 from stp.training.run_lock import run_lock
-
-LOSS_KEYS = ("loss_fm", "loss_sc", "loss_critic", "loss_id")
 
 
 class TrainingDiverged(ValueError):
@@ -160,21 +158,7 @@ def _train(
     state = build(config, task, dataset, payload, ranks, bf16)
     if ranks.writes:
         write_config(paths, config)
-    meta = {
-        "task": task.name,
-        "obs_dim": dataset.obs_dim,
-        "action_dim": dataset.action_dim,
-        "horizon": config.horizon,
-        "stride": config.stride,
-        "relative_xy": task.relative_xy,
-        "data_fingerprint": fingerprint,
-        # What inference needs to know about the objective, so planning never reads it.
-        "step_conditioned": config.objective.lambda_sc > 0,
-        "min_trained_step": 2 * config.objective.min_step,
-        # How it was trained: resuming needs the same world size (one generator per rank).
-        "world_size": ranks.world_size,
-        "generator_device": ranks.device.type,
-    }
+    meta = run_meta(task, config, dataset, fingerprint, ranks.world_size, ranks.device.type)
 
     # 3. Step, log, checkpoint.
     steps: int = config.steps  # type: ignore[assignment]
@@ -213,7 +197,14 @@ def _train(
                 # Every rank hands its generator in; rank 0 writes them all.
                 generators = ranks.gather(state.generator.get_state())
                 if ranks.writes:
-                    snapshot = checkpoint(state, meta, config, dataset, generators)
+                    snapshot = checkpoint_payload(
+                        {**meta, "step": state.step},
+                        config,
+                        state.networks,
+                        state.optimizer,
+                        dataset,
+                        generators,
+                    )
                     save_checkpoint(paths.last, snapshot)
                     if done % config.checkpoint_every == 0:
                         save_checkpoint(paths.periodic(done), snapshot, kept=paths.last)
@@ -360,30 +351,6 @@ def build(
     return TrainingState(networks, optimizer, generator, step, replicas, ranks, weights)
 
 
-def restore_generator(
-    generator: torch.Generator, payload: dict[str, Any], seed: int, rank: int
-) -> None:
-    """This rank's saved generator state; on another kind of device, a fresh stream.
-
-    A CPU generator's state does not fit a CUDA one (or the reverse), so a run resumed on
-    another device type goes on with a generator seeded from (seed, rank, step), and says so.
-    """
-    meta = payload["meta"]
-    if meta["generator_device"] == generator.device.type:
-        states = payload.get("generators") or [payload["generator"]]
-        generator.set_state(states[rank])
-        return
-    generator.manual_seed(rank_seed(seed, rank, meta["step"]))
-    if rank == 0:
-        print(
-            f"note: this run's random generator was on {meta['generator_device']}, this one is "
-            f"on {generator.device.type}; from step {meta['step']} batches and noise come "
-            "from a new stream of the same seed (the run goes on, but not bit for bit as it "
-            f"would on {meta['generator_device']})",
-            file=sys.stderr,
-        )
-
-
 def make_optimizer(
     networks: STPNetworks, config: TrainConfig, fused: bool = True
 ) -> torch.optim.AdamW:
@@ -436,91 +403,3 @@ def train_step(state: TrainingState, batch: WindowBatch, config: TrainConfig) ->
     networks.update_ema()
     state.step += 1
     return losses
-
-
-def checkpoint(
-    state: TrainingState,
-    meta: dict[str, Any],
-    config: TrainConfig,
-    dataset: WindowDataset,
-    generators: list[torch.Tensor],
-) -> dict[str, Any]:
-    """What `save_checkpoint` writes: enough to resume exactly and to plan.
-
-    `generators` holds every rank's generator state; rank 0's is also `generator`, so a
-    one-process checkpoint reads as before.
-    """
-    return {
-        "meta": {**meta, "step": state.step},
-        "config": config_to_dict(config),
-        "networks": state.networks.state_dict(),
-        "optimizer": state.optimizer.state_dict(),
-        "generator": generators[0],
-        **({"generators": generators} if len(generators) > 1 else {}),
-        "normalizer": dataset.normalizer.state_dict(),
-        "return_scaler": dataset.return_scaler.state_dict(),
-    }
-
-
-class TrainingLog:
-    """log.csv and TensorBoard; on resume, rows past the checkpoint are dropped first."""
-
-    def __init__(self, paths: RunPaths, start_step: int):
-        self.paths, self.start_step = paths, start_step
-
-    def __enter__(self) -> TrainingLog:
-        header = ",".join(["step", *LOSS_KEYS, "steps_per_s"]) + "\r\n"  # as csv writes rows
-        kept = [header]
-        if self.start_step > 0 and self.paths.log_csv.is_file():
-            # Rows logged after the checkpoint we resume from will be logged again; a
-            # row that is not a log row (a torn or edited line) is dropped with them.
-            kept += [r for r in self.paths.log_csv.read_text().splitlines(keepends=True)[1:]
-                     if _row_step(r) is not None and _row_step(r) <= self.start_step]  # fmt: skip
-        text = "".join(kept)
-        atomic_write(self.paths.log_csv, lambda tmp: tmp.write_text(text))
-        self.file = open(self.paths.log_csv, "a", newline="")
-        self.csv = csv.writer(self.file)
-        self.tensorboard = SummaryWriter(
-            str(self.paths.tensorboard), purge_step=self.start_step or None
-        )
-        self.last_step, self.tick = self.start_step, time.perf_counter()
-        return self
-
-    def write(self, step: int, losses: dict[str, float]) -> float:
-        """Log one row at `step`; returns the steps per second since the previous row."""
-        now = time.perf_counter()
-        rate = (step - self.last_step) / max(now - self.tick, 1e-9)
-        self.last_step, self.tick = step, now
-        self.csv.writerow([step, *(f"{losses[k]:.6g}" for k in LOSS_KEYS), f"{rate:.2f}"])
-        self.file.flush()
-        for key, value in losses.items():
-            self.tensorboard.add_scalar(f"train/{key}", value, step)
-        return rate
-
-    def __exit__(self, kind: type[BaseException] | None, *exc: object) -> None:
-        # Closing on a full disk fails too; that second error must not hide the first.
-        with suppress(OSError) if kind is not None else nullcontext():
-            self.file.close()
-        with suppress(OSError) if kind is not None else nullcontext():
-            self.tensorboard.close()
-
-
-def _row_step(row: str) -> int | None:
-    """The step of a log.csv row, or None for a line that is not one."""
-    try:
-        return int(row.split(",")[0])
-    except ValueError:
-        return None
-
-
-class SilentLog:
-    """The log of ranks other than 0: they write nothing (rank 0 logs the global batch)."""
-
-    def __enter__(self) -> SilentLog:
-        return self
-
-    def write(self, step: int, losses: dict[str, float]) -> float:
-        return 0.0
-
-    def __exit__(self, *exc: object) -> None:
-        pass

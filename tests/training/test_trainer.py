@@ -201,25 +201,14 @@ def test_position_weight_defaults_to_the_tasks_under_the_cpu_preset(tiny_config:
     assert weight("maze2d-umaze") == weight("hopper-medium") == 1.0
 
 
-def test_a_checkpoint_from_before_the_rename_still_loads(tiny_config: TrainConfig):
-    """stp 0.1 called the shortcut model `planner` and kept no inference facts in meta."""
+def test_a_checkpoint_without_the_facts_planning_needs_is_refused(tiny_config: TrainConfig):
     run_dir = train(tiny_config, progress=False)
     paths = RunPaths(run_dir)
     payload = torch.load(paths.last, weights_only=False)
-    old = {
-        k.replace("ema_shortcut_model.", "ema_planner.").replace("shortcut_model.", "planner."): v
-        for k, v in payload["networks"].items()
-    }
-    meta = {
-        k: v
-        for k, v in payload["meta"].items()
-        if k not in ("step_conditioned", "min_trained_step")
-    }
-    torch.save({**payload, "networks": old, "meta": meta}, paths.last)
-    run = load_run(run_dir)
-    assert run.step_conditioned is True and run.min_trained_step == 2 / 128
-    reference = payload["networks"]["shortcut_model.final.linear.weight"]
-    torch.testing.assert_close(run.networks.shortcut_model.final.linear.weight, reference)
+    del payload["meta"]["min_trained_step"]
+    torch.save(payload, paths.last)
+    with pytest.raises(CheckpointError, match=r"last\.pt: written by another stp version"):
+        load_run(run_dir)
 
 
 def test_fused_adamw_step_matches_the_plain_one(tiny_config: TrainConfig):
