@@ -15,8 +15,8 @@ from pathlib import Path
 import numpy as np
 import torch
 
+from stp.data.generation import default_num_transitions
 from stp.data.paths import generated_dataset_path
-from stp.data.sources import default_num_transitions
 from stp.envs.rollout import rollout
 from stp.evaluation.scores import ScoreSummary, summarize
 from stp.tasks import get_task

@@ -9,7 +9,7 @@ import json
 import time
 from pathlib import Path
 
-from stp.data.sources import generate_if_missing
+from stp.data.generation import generate_if_missing
 from stp.envs.maze import MAZE2D_STARTS
 from stp.evaluation.evaluate import evaluate_run, evaluation_path
 from stp.objectives.shortcut import ShortcutObjectiveConfig

@@ -9,7 +9,8 @@ import torch
 from _common import save, table
 
 from stp.data.generate.maze import generate_maze2d
-from stp.data.sources import generate_if_missing, load_task_episodes
+from stp.data.generation import generate_if_missing
+from stp.data.sources import load_task_episodes
 from stp.data.windows import WindowDataset
 from stp.envs.maze import MAZE_LAYOUTS
 from stp.tasks import get_task

@@ -49,7 +49,7 @@ from _d3rlpy import baseline_dir, evaluate_baseline
 from _stp_runs import evaluated
 from _sweep import LocalJobs, Needs, RayJobs
 
-from stp.data.sources import generate_if_missing
+from stp.data.generation import generate_if_missing
 from stp.envs.maze import MAZE2D_STARTS
 from stp.evaluation.references import reference_summary
 from stp.evaluation.scores import standard_error

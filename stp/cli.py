@@ -114,7 +114,7 @@ def data_command(command: tyro.conf.OmitArgPrefixes[DataCommand]) -> None:
     task = get_task(command.task)
     _after_interrupt(lambda: "run the same command again; it starts over")
     if isinstance(command, Generate):
-        from stp.data.sources import generate_dataset
+        from stp.data.generation import generate_dataset
 
         tick = time.perf_counter()
         path = generate_dataset(
@@ -190,7 +190,7 @@ def run_command(
     --evaluation.episodes 150 for the paper's protocol. An interrupted run resumes.
     --device applies to training and evaluation alike.
     """
-    from stp.data.sources import generate_if_missing
+    from stp.data.generation import generate_if_missing
     from stp.device import check_bf16, resolve_device
     from stp.tasks import get_task
     from stp.training.config import resolve_config

@@ -9,7 +9,7 @@ import pytest
 import torch
 
 from stp.data.generate.locomotion import BehaviourConfig
-from stp.data.sources import generate_dataset
+from stp.data.generation import generate_dataset
 from stp.tasks import get_task
 from stp.training.config import DataConfig, ModelConfig, TrainConfig
 

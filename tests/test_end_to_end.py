@@ -99,7 +99,7 @@ def test_locomotion_train_then_evaluate(tiny_hopper, tiny_config: TrainConfig):
 def test_antmaze_train_then_evaluate(tmp_path, tiny_config: TrainConfig):
     """antmaze-medium-diverse end to end on a tiny generated file: D4RL's 0 / 1 score."""
     from stp.data.generate.ant_policy import AntPolicyConfig, ant_policy_path, train_ant_policy
-    from stp.data.sources import generate_dataset
+    from stp.data.generation import generate_dataset
     from stp.tasks import get_task
     from stp.training.trainer import training_episodes
 

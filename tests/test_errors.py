@@ -281,7 +281,7 @@ def _killed_then_rerun(argv: list[str], log: Path, marker, seconds: float) -> No
 def test_killed_data_generation_and_evaluation_finish_as_if_uninterrupted(
     tiny_config: TrainConfig, tmp_path: Path
 ):
-    from stp.data.sources import generate_dataset
+    from stp.data.generation import generate_dataset
     from stp.tasks import get_task
 
     data = tmp_path / "data"

@@ -6,6 +6,7 @@ import os
 from pathlib import Path
 
 from stp.data.episodes import DatasetError
+from stp.tasks import TaskSpec
 
 
 def resolve_data_dir(override: Path | str | None = None) -> Path:
@@ -42,3 +43,14 @@ def d4rl_dataset_path(d4rl_name: str, url: str | None = None) -> Path:
     root = os.environ.get("D4RL_DATASET_DIR") or Path.home() / ".d4rl" / "datasets"
     name = url.rsplit("/", 1)[-1] if url else f"{d4rl_name}.hdf5"
     return Path(root).expanduser() / name
+
+
+def read_instead(task: TaskSpec) -> str:
+    """How to train `task` on D4RL's or Minari's data instead of generated data."""
+    advice = (
+        f"train on D4RL's file with --data.source d4rl "
+        f"({d4rl_dataset_path(task.d4rl_name, task.d4rl_url)}) or --data.path FILE"
+    )
+    if task.minari_id is not None:
+        advice += f", or on Minari's with --data.source minari ({task.minari_id})"
+    return advice

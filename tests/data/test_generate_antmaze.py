@@ -23,7 +23,8 @@ from stp.data.generate.antmaze import (
     commanded_goal_success,
     goal_cells,
 )
-from stp.data.sources import generate_dataset, load_task_episodes, load_training_episodes
+from stp.data.generation import generate_dataset
+from stp.data.sources import load_task_episodes, load_training_episodes
 from stp.envs.antmaze import ANTMAZE_LAYOUTS, PLAY_GOAL_CELLS, mean_goal_xy
 from stp.envs.gym_antmaze import GYM_ANTMAZE_LAYOUTS
 from stp.tasks import get_task

@@ -17,8 +17,9 @@ from stp.data.generate.locomotion import (
     dataset_score,
     load_behaviour_policy,
 )
+from stp.data.generation import default_num_transitions, generate_dataset
 from stp.data.paths import generated_dataset_path
-from stp.data.sources import default_num_transitions, generate_dataset, load_task_episodes
+from stp.data.sources import load_task_episodes
 from stp.tasks import get_task
 
 HOPPER = get_task("hopper-medium")

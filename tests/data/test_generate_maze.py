@@ -10,8 +10,9 @@ import pytest
 from stp.data.d4rl import load_d4rl
 from stp.data.episodes import DatasetError
 from stp.data.generate.maze import generate_maze2d
+from stp.data.generation import generate_dataset, generate_if_missing
 from stp.data.paths import generated_dataset_path
-from stp.data.sources import generate_dataset, generate_if_missing, load_task_episodes
+from stp.data.sources import load_task_episodes
 from stp.envs.maze import D4RL_GOAL_RADIUS, MAZE_LAYOUTS
 from stp.envs.maze_controller import SOLVE_THRESHOLD, grid_distances
 from stp.tasks import get_task
