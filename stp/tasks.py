@@ -120,7 +120,8 @@ _ENV_FACTORIES: dict[str, Callable[[TaskSpec], gym.Env]] = {
 }
 
 
-def _build_registry() -> dict[str, TaskSpec]:
+def _maze2d_tasks() -> list[TaskSpec]:
+    """D4RL maze2d on PointMaze: U-Maze, Medium, Large."""
     tasks: list[TaskSpec] = []
     maze_refs = {
         "umaze": ("UMaze", 300, 23.85, 161.86),
@@ -151,11 +152,17 @@ def _build_registry() -> dict[str, TaskSpec]:
                 absorbing_end=True,
                 relative_xy=True,
                 velocity_dims=(2, 3),
-                # Large: 24k steps (207.0 +- 4.6 over 3 seeds, 96% success) against 6k
-                # (158.8 +- 1.1, 71%); Medium did not gain (benchmarks/RESULTS.md).
+                # Large trains 24k steps, the others 6k (docs/design.md, "Training
+                # length").
                 train_steps=24_000 if maze == "large" else 6000,
             )
         )
+    return tasks
+
+
+def _antmaze_tasks() -> list[TaskSpec]:
+    """D4RL's antmaze-v2 in D4RL's own ant and maze: medium and large, play and diverse."""
+    tasks: list[TaskSpec] = []
     for size in ("medium", "large"):
         for kind in ("play", "diverse"):
             # AntMaze-Large's C is not given in the paper; 30 is kept (see README).
@@ -186,15 +193,20 @@ def _build_registry() -> dict[str, TaskSpec]:
                     absorbing_end=True,
                     relative_xy=True,
                     velocity_dims=tuple(range(15, 29)),  # qvel in D4RL's 29-dim layout
-                    # The cpu preset's small DiT learned plans the ant could follow only
-                    # with x, y weighted 30 : 1 and 24k steps (measured in gymnasium-
-                    # robotics' AntMaze, benchmarks/RESULTS.md); the paper preset keeps
-                    # the plain MSE.
+                    # The cpu preset weighs x, y 30 : 1 and trains 24k steps; the paper
+                    # preset keeps the plain MSE (docs/design.md, "Training length and
+                    # the AntMaze position weight").
                     train_steps=24_000,
                     position_weight=30.0,
                     environment="d4rl",
                 )
             )
+    return tasks
+
+
+def _locomotion_tasks() -> list[TaskSpec]:
+    """D4RL's MuJoCo medium and medium-replay files on Gymnasium's v5 robots."""
+    tasks: list[TaskSpec] = []
     loco_refs = {
         "hopper": ("Hopper-v5", -20.272305, 3234.3),
         "walker2d": ("Walker2d-v5", 1.629008, 4592.3),
@@ -223,10 +235,16 @@ def _build_registry() -> dict[str, TaskSpec]:
                     discount=0.997,
                     terminal_penalty=-100.0,
                     reports_success=False,  # a score, not a goal
-                    # 6000 steps were too few here (benchmarks/RESULTS.md, locomotion).
+                    # 24k steps, not 6k (docs/design.md, "Training length").
                     train_steps=24_000,
                 )
             )
+    return tasks
+
+
+def _kitchen_tasks() -> list[TaskSpec]:
+    """FrankaKitchen with D4RL's kitchen-mixed and kitchen-partial targets."""
+    tasks: list[TaskSpec] = []
     # D4RL: kitchen-mixed is KitchenMicrowaveKettleBottomBurnerLightV0, kitchen-partial
     # KitchenMicrowaveKettleLightSliderV0 (targets, and the file D4RL downloads).
     kitchen_tasks = {
@@ -262,6 +280,12 @@ def _build_registry() -> dict[str, TaskSpec]:
                 reports_success=False,
             )
         )
+    return tasks
+
+
+def _adroit_tasks() -> list[TaskSpec]:
+    """Adroit's expert files (DAPG experts) on gymnasium-robotics' AdroitHand-v1."""
+    tasks: list[TaskSpec] = []
     adroit_refs = {
         "pen": ("AdroitHandPen-v1", 100, 96.262799, 3076.833),
         "door": ("AdroitHandDoor-v1", 200, -56.512833, 2880.569),
@@ -287,10 +311,14 @@ def _build_registry() -> dict[str, TaskSpec]:
                 d4rl_url=f"{D4RL_URL}/hand_dapg_v1/{tool}-expert-v1.hdf5",
             )
         )
-    return {task.name: task for task in tasks}
+    return tasks
 
 
-TASKS: dict[str, TaskSpec] = _build_registry()
+TASKS: dict[str, TaskSpec] = {
+    task.name: task
+    for build in (_maze2d_tasks, _antmaze_tasks, _locomotion_tasks, _kitchen_tasks, _adroit_tasks)
+    for task in build()
+}
 
 
 def get_task(name: str) -> TaskSpec:

@@ -6,10 +6,8 @@ goal only about once in 26 (Medium) or 46 (Large). Diffusion Veteran's maze2d da
 instead ends a path where the stream reaches the evaluation goal and keeps at most
 `max_path_length` steps before it, so every training plan heads for that goal.
 
-Where a path ends is measured (benchmarks/RESULTS.md, Maze2D): ending on the first step
-rewarded 1 teaches plans that stop on the goal disc's edge, still moving, and the agent
-never enters the goal. Here a path ends at the step of each pass through the goal disc
-that comes closest to the goal's centre; `WindowDataset(rest_dims=...)` then pads the plan
+A path ends at the step of each pass through the goal disc that comes closest to the
+goal's centre, so that plans end at the goal, not on the disc's edge still moving; `WindowDataset(rest_dims=...)` then pads the plan
 tokens after that end with the same position at rest, without editing any real state.
 
 AntMaze (`first_arrival_paths`): Diffusion Veteran's antmaze planner dataset keeps only
