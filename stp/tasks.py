@@ -152,8 +152,8 @@ def _maze2d_tasks() -> list[TaskSpec]:
                 absorbing_end=True,
                 relative_xy=True,
                 velocity_dims=(2, 3),
-                # Large trains 24k steps, the others 6k (docs/design.md, "Training
-                # length").
+                # Large trains 24k steps, the others 6k (docs/design.md, "Training length
+                # and the AntMaze position weight").
                 train_steps=24_000 if maze == "large" else 6000,
             )
         )
@@ -235,7 +235,8 @@ def _locomotion_tasks() -> list[TaskSpec]:
                     discount=0.997,
                     terminal_penalty=-100.0,
                     reports_success=False,  # a score, not a goal
-                    # 24k steps, not 6k (docs/design.md, "Training length").
+                    # 24k steps, not 6k (docs/design.md, "Training length and the
+                    # AntMaze position weight").
                     train_steps=24_000,
                 )
             )
