@@ -288,10 +288,10 @@ def _adroit_tasks() -> list[TaskSpec]:
     """Adroit's expert files (DAPG experts) on gymnasium-robotics' AdroitHand-v1."""
     tasks: list[TaskSpec] = []
     adroit_refs = {
-        "pen": ("AdroitHandPen-v1", 100, 96.262799, 3076.833),
-        "door": ("AdroitHandDoor-v1", 200, -56.512833, 2880.569),
-        "hammer": ("AdroitHandHammer-v1", 200, -274.856578, 12794.135),
-        "relocate": ("AdroitHandRelocate-v1", 200, -6.425911, 4233.878),
+        "pen": ("AdroitHandPen-v1", 100, 96.262799, 3076.8331017826877),
+        "door": ("AdroitHandDoor-v1", 200, -56.512833, 2880.5693087298737),
+        "hammer": ("AdroitHandHammer-v1", 200, -274.856578, 12794.134825156867),
+        "relocate": ("AdroitHandRelocate-v1", 200, -6.425911, 4233.877797728884),
     }
     for tool, (env_id, length, lo, hi) in adroit_refs.items():
         tasks.append(

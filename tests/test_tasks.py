@@ -92,3 +92,27 @@ def _all_finite(obs) -> bool:
     if isinstance(obs, dict):
         return all(_all_finite(value) for value in obs.values())
     return bool(np.all(np.isfinite(obs)))
+
+
+# D4RL's REF_MIN_SCORE / REF_MAX_SCORE (d4rl/infos.py) for the dataset each task names.
+D4RL_REFERENCES = {
+    "maze2d-umaze-sparse-v1": (23.85, 161.86),
+    "maze2d-medium-sparse-v1": (13.13, 277.39),
+    "maze2d-large-sparse-v1": (6.7, 273.99),
+    **{f"antmaze-{m}-{k}-v2": (0.0, 1.0) for m in ("medium", "large") for k in ("play", "diverse")},
+    **{f"hopper-{k}-v2": (-20.272305, 3234.3) for k in ("medium", "medium-replay")},
+    **{f"walker2d-{k}-v2": (1.629008, 4592.3) for k in ("medium", "medium-replay")},
+    **{f"halfcheetah-{k}-v2": (-280.178953, 12135.0) for k in ("medium", "medium-replay")},
+    "kitchen-mixed-v0": (0.0, 4.0),
+    "kitchen-partial-v0": (0.0, 4.0),
+    "pen-expert-v1": (96.262799, 3076.8331017826877),
+    "door-expert-v1": (-56.512833, 2880.5693087298737),
+    "hammer-expert-v1": (-274.856578, 12794.134825156867),
+    "relocate-expert-v1": (-6.425911, 4233.877797728884),
+}
+
+
+def test_every_task_uses_d4rls_reference_returns():
+    assert sorted(t.d4rl_name for t in TASKS.values()) == sorted(D4RL_REFERENCES)
+    for task in TASKS.values():
+        assert (task.ref_min_score, task.ref_max_score) == D4RL_REFERENCES[task.d4rl_name], task
