@@ -7,9 +7,18 @@ import platform
 import time
 from pathlib import Path
 
+import numpy as np
 import torch
 
+from stp.evaluation.scores import standard_error
+
 OUT = Path(__file__).parent / "out"
+
+
+def over_seeds(values: list[float]) -> tuple[float, float | None]:
+    """Mean over training seeds of their scores, and its standard error (None for one)."""
+    mean = float(np.mean(values))
+    return mean, standard_error(np.asarray(values)) if len(values) > 1 else None
 
 
 def machine() -> dict:

@@ -11,12 +11,12 @@ from pathlib import Path
 
 from stp.data.generation import generate_if_missing
 from stp.envs.maze import MAZE2D_STARTS
-from stp.evaluation.evaluate import evaluate_run, evaluation_path
+from stp.evaluation.evaluate import evaluate_run
 from stp.objectives.shortcut import ShortcutObjectiveConfig
 from stp.planning.planner import PlannerConfig
 from stp.tasks import get_task
 from stp.training.config import TrainConfig, resolve_config
-from stp.training.run_dir import read_config, resumes
+from stp.training.run_dir import RunPaths, read_config, resumes
 from stp.training.trainer import train
 
 
@@ -64,7 +64,7 @@ def evaluated(
     on Maze2D, if it was made under PointMaze's start rule rather than D4RL's)."""
     task = get_task(read_config(run_dir).task)
     planner = planner.resolve(task)
-    cached = evaluation_path(run_dir, planner.label(), episodes, seed)
+    cached = RunPaths(run_dir).evaluation(planner.label(), episodes, seed)
     result = json.loads(cached.read_text()) if cached.exists() else None
     if result is None or (task.domain == "maze2d" and result.get("starts") != MAZE2D_STARTS):
         evaluate_run(run_dir, planner, episodes=episodes, seed=seed, progress=False, device=device)

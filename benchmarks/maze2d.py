@@ -44,7 +44,7 @@ from pathlib import Path
 from typing import Any
 
 import numpy as np
-from _common import OUT, table
+from _common import OUT, over_seeds, table
 from _d3rlpy import baseline_dir, evaluate_baseline
 from _stp_runs import evaluated
 from _sweep import LocalJobs, Needs, RayJobs
@@ -52,7 +52,6 @@ from _sweep import LocalJobs, Needs, RayJobs
 from stp.data.generation import generate_if_missing
 from stp.envs.maze import MAZE2D_STARTS
 from stp.evaluation.references import reference_summary
-from stp.evaluation.scores import standard_error
 from stp.planning.planner import PlannerConfig
 from stp.tasks import get_task
 from stp.training.checkpoint import load_checkpoint
@@ -280,11 +279,6 @@ def baseline_evaluated(
         out.mkdir(parents=True, exist_ok=True)
         cached.write_text(json.dumps(summary, indent=2) + "\n")
     return json.loads(cached.read_text())
-
-
-def over_seeds(values: list[float]) -> tuple[float, float | None]:
-    mean = float(np.mean(values))
-    return mean, standard_error(np.asarray(values)) if len(values) > 1 else None
 
 
 def records(

@@ -21,10 +21,10 @@ import numpy as np
 from _common import OUT, table
 
 from stp.envs.layouts import task_layout
-from stp.evaluation.evaluate import evaluation_path
 from stp.evaluation.references import reference_rewards
 from stp.planning.planner import PlannerConfig
 from stp.tasks import TaskSpec, get_task
+from stp.training.run_dir import RunPaths
 
 
 def start_cells(task: TaskSpec, episodes: int, seed: int) -> list[tuple[int, int]]:
@@ -49,14 +49,8 @@ def main() -> None:
     task = get_task(args.task)
     label = PlannerConfig().resolve(task).label()
     runs = [args.root / f"{args.task}-seed{s}" for s in args.seeds]
-    stp_returns = np.array(
-        [
-            json.loads(evaluation_path(run, label, args.episodes, args.episode_seed).read_text())[
-                "returns"
-            ]
-            for run in runs
-        ]
-    )  # (seeds, episodes)
+    files = [RunPaths(run).evaluation(label, args.episodes, args.episode_seed) for run in runs]
+    stp_returns = np.array([json.loads(f.read_text())["returns"] for f in files])  # (seeds, eps)
     expert = reference_rewards(task, "expert", args.episodes, args.episode_seed).sum(axis=1)
     cells = start_cells(task, args.episodes, args.episode_seed)
     goal = tuple(task_layout(task).goal_cell)

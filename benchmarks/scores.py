@@ -16,20 +16,17 @@ import argparse
 from pathlib import Path
 
 import numpy as np
-from _common import OUT, save, table
+from _common import OUT, over_seeds, save, table
 from _d3rlpy import ALGOS, evaluate_baseline
 from _stp_runs import evaluated, trained
 
-from stp.evaluation.scores import standard_error
 from stp.planning.planner import PlannerConfig
 
 
-def over_seeds(per_seed: list[float]) -> str:
+def mean_and_error(per_seed: list[float]) -> str:
     """Mean +- standard error over seeds of the per-seed mean scores."""
-    mean = float(np.mean(per_seed))
-    if len(per_seed) < 2:
-        return f"{mean:.1f} ± n/a"
-    return f"{mean:.1f} ± {standard_error(np.asarray(per_seed)):.1f}"
+    mean, se = over_seeds(per_seed)
+    return f"{mean:.1f} ± n/a" if se is None else f"{mean:.1f} ± {se:.1f}"
 
 
 def row(task: str, method: str, per_seed: list[float], train_seconds: list[float]) -> dict:
@@ -37,7 +34,7 @@ def row(task: str, method: str, per_seed: list[float], train_seconds: list[float
         "task": task,
         "method": method,
         "seeds": len(per_seed),
-        "score": over_seeds(per_seed),
+        "score": mean_and_error(per_seed),
         "per_seed": ", ".join(f"{s:.1f}" for s in per_seed),
         "train_minutes": float(np.mean(train_seconds)) / 60,
     }

@@ -7,8 +7,9 @@ instead ends a path where the stream reaches the evaluation goal and keeps at mo
 `max_path_length` steps before it, so every training plan heads for that goal.
 
 A path ends at the step of each pass through the goal disc that comes closest to the
-goal's centre, so that plans end at the goal, not on the disc's edge still moving; `WindowDataset(rest_dims=...)` then pads the plan
-tokens after that end with the same position at rest, without editing any real state.
+goal's centre, so that plans end at the goal, not on the disc's edge still moving;
+`WindowDataset(rest_dims=...)` then pads the plan tokens after that end with the same
+position at rest, without editing any real state.
 
 AntMaze (`first_arrival_paths`): Diffusion Veteran's antmaze planner dataset keeps only
 the collection episodes that reach the evaluation goal, each cut at its first step

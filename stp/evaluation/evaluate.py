@@ -25,13 +25,7 @@ from stp.evaluation.scores import (
 )
 from stp.planning.planner import PlannerConfig, STPPlanner
 from stp.storage import check_writable
-from stp.training.run_dir import load_run
-
-
-def evaluation_path(run_dir: Path | str, label: str, episodes: int, seed: int) -> Path:
-    """An evaluation's JSON: planner label, episodes and first seed are in the name, so a
-    different evaluation never overwrites it (the picture is the same name in .png)."""
-    return Path(run_dir) / "eval" / f"{label}-n{episodes}-seed{seed}.json"
+from stp.training.run_dir import RunPaths, load_run
 
 
 def evaluate_run(
@@ -94,7 +88,7 @@ def evaluate_run(
         desc=f"evaluate {run.task.name}",
     )
     summary = summarize(run.task, result.rewards, result.successes)
-    out = evaluation_path(run_dir, label, episodes, seed)
+    out = RunPaths(Path(run_dir)).evaluation(label, episodes, seed)
     if announce is not None:
         announce(format_table([(out.stem, summary)]))
     payload = {

@@ -48,6 +48,11 @@ class RunPaths:
     def tensorboard(self) -> Path:
         return self.root / "tensorboard"
 
+    def evaluation(self, label: str, episodes: int, seed: int) -> Path:
+        """An evaluation's JSON: planner label, episodes and first seed are in the name, so
+        a different evaluation never overwrites it (the picture is the same name in .png)."""
+        return self.root / "eval" / f"{label}-n{episodes}-seed{seed}.json"
+
     def checkpoints(self) -> list[Path]:
         """The run's checkpoint files, last.pt first, then step_*.pt newest first."""
         periodic = sorted(self.last.parent.glob("step_*.pt"), reverse=True)
