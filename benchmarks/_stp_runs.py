@@ -14,9 +14,10 @@ from stp.envs.maze import MAZE2D_STARTS
 from stp.evaluation.evaluate import evaluate_run
 from stp.objectives.shortcut import ShortcutObjectiveConfig
 from stp.planning.planner import PlannerConfig
+from stp.runs.config import TrainConfig, resolve_config
+from stp.runs.run_dir import RunPaths, read_config
 from stp.tasks import get_task
-from stp.training.config import TrainConfig, resolve_config
-from stp.training.run_dir import RunPaths, read_config, resumes
+from stp.training.resuming import resumes
 from stp.training.trainer import train
 
 

@@ -53,10 +53,11 @@ from stp.data.generation import generate_if_missing
 from stp.envs.maze import MAZE2D_STARTS
 from stp.evaluation.references import reference_summary
 from stp.planning.planner import PlannerConfig
+from stp.runs.checkpoint import load_checkpoint
+from stp.runs.config import TrainConfig, resolve_config
+from stp.runs.run_dir import RunPaths
 from stp.tasks import get_task
-from stp.training.checkpoint import load_checkpoint
-from stp.training.config import TrainConfig, resolve_config
-from stp.training.run_dir import RunPaths, resumes
+from stp.training.resuming import resumes
 from stp.training.trainer import train
 
 RESULTS = Path(__file__).parent / "results"

@@ -23,8 +23,8 @@ from _common import OUT, table
 from stp.envs.layouts import task_layout
 from stp.evaluation.references import reference_rewards
 from stp.planning.planner import PlannerConfig
+from stp.runs.run_dir import RunPaths
 from stp.tasks import TaskSpec, get_task
-from stp.training.run_dir import RunPaths
 
 
 def start_cells(task: TaskSpec, episodes: int, seed: int) -> list[tuple[int, int]]:

@@ -24,9 +24,9 @@ from torch.utils.flop_counter import FlopCounterMode
 from stp.data.windows import Normalizer
 from stp.models.networks import STPNetworks
 from stp.planning.planner import PlannerConfig, STPPlanner
+from stp.runs.config import model_preset
+from stp.runs.run_dir import TrainedRun
 from stp.tasks import get_task
-from stp.training.config import model_preset
-from stp.training.run_dir import TrainedRun
 
 BOUNDS = (-np.ones(2), np.ones(2))  # maze2d's action box
 

@@ -30,7 +30,7 @@ from _common import matmul_flops, save, table
 CHILD = """
 import json, resource, sys, time
 from pathlib import Path
-from stp.training.config import DataConfig, TrainConfig
+from stp.runs.config import DataConfig, TrainConfig
 import torch
 from stp.training.trainer import train
 preset, run_dir, device, bf16 = sys.argv[1], sys.argv[5], sys.argv[6], sys.argv[7] == "1"
@@ -56,8 +56,8 @@ print(json.dumps(result))
 def quick_steps_per_s(batch: int = 64, rounds: int = 8, steps: int = 10) -> float:
     """Best-of-`rounds` train_step rate of the cpu preset on made-up maze2d-large windows."""
     from stp.data.episodes import Episodes
+    from stp.runs.config import DataConfig, TrainConfig, resolve_config
     from stp.tasks import get_task
-    from stp.training.config import DataConfig, TrainConfig, resolve_config
     from stp.training.distributed import Ranks
     from stp.training.trainer import build, train_step, training_windows
 

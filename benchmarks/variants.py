@@ -28,8 +28,8 @@ from _stp_runs import evaluated, trained
 from torch.utils.flop_counter import FlopCounterMode
 
 from stp.planning.planner import PlannerConfig, STPPlanner
+from stp.runs.run_dir import load_run
 from stp.tasks import get_task
-from stp.training.run_dir import load_run
 
 
 def d3rlpy_rows(task: str, steps: int, episodes: int, root: Path) -> list[dict]:

@@ -39,8 +39,8 @@ from stp.data.paths import resolve_data_dir
 from stp.envs.antmaze import make_antmaze_env
 from stp.models.inverse_dynamics import InverseDynamics
 from stp.objectives.inverse_dynamics import inverse_dynamics_loss
-from stp.training.checkpoint import load_checkpoint, save_checkpoint
-from stp.training.run_dir import RunPaths, TrainedRun, load_run, read_config
+from stp.runs.checkpoint import load_checkpoint, save_checkpoint
+from stp.runs.run_dir import RunPaths, TrainedRun, load_run, read_config
 from stp.training.trainer import training_episodes, training_windows
 
 # (raw state (D,), raw subgoal (D,), data index of the step) -> action

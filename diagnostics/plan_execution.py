@@ -31,7 +31,7 @@ from stp.data.generate.antmaze import actions_towards
 from stp.data.paths import resolve_data_dir
 from stp.envs.rollout import rollout
 from stp.planning.planner import PlannerConfig, PlanStep, STPPlanner
-from stp.training.run_dir import load_run
+from stp.runs.run_dir import load_run
 
 
 class BehaviourExecutor:

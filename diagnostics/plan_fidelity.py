@@ -19,7 +19,7 @@ import numpy as np
 import torch
 
 from stp.planning.sampler import sample_plans
-from stp.training.run_dir import load_run, read_config
+from stp.runs.run_dir import load_run, read_config
 from stp.training.trainer import training_episodes, training_windows
 
 

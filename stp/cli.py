@@ -16,8 +16,8 @@ import tyro
 
 from stp.data.generate.locomotion import BehaviourConfig
 from stp.planning.planner import PlannerConfig
+from stp.runs.config import TrainConfig
 from stp.storage import describe_os_error
-from stp.training.config import TrainConfig
 
 
 @dataclass
@@ -147,7 +147,7 @@ def train_command(
     train ...` it trains data-parallel: --batch-size is per process, so the global batch
     is N x --batch-size.
     """
-    from stp.training.config import resolve_config
+    from stp.runs.config import resolve_config
     from stp.training.distributed import launched_rank
     from stp.training.trainer import resume_training, train
 
@@ -192,10 +192,10 @@ def run_command(
     """
     from stp.data.generation import generate_if_missing
     from stp.device import check_bf16, resolve_device
+    from stp.runs.config import resolve_config
     from stp.tasks import get_task
-    from stp.training.config import resolve_config
     from stp.training.distributed import refuse_torchrun
-    from stp.training.run_dir import resumes
+    from stp.training.resuming import resumes
     from stp.training.trainer import train
 
     refuse_torchrun("run")
@@ -233,7 +233,7 @@ def _after_interrupt(hint: Callable[[], str]) -> None:
 
 
 def _resume_hint(run_dir: Path) -> str:
-    from stp.training.run_dir import RunPaths
+    from stp.runs.run_dir import RunPaths
 
     if RunPaths(Path(run_dir)).checkpoints():
         return f"continue it with `stp train --resume {run_dir}`"
@@ -242,7 +242,7 @@ def _resume_hint(run_dir: Path) -> str:
 
 def main(argv: list[str] | None = None) -> None:
     from stp.data.episodes import DatasetError
-    from stp.training.checkpoint import CheckpointError
+    from stp.runs.checkpoint import CheckpointError
 
     try:
         tyro.extras.subcommand_cli_from_dict(

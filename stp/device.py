@@ -2,7 +2,7 @@
 
 The device is not saved in a run's config, so a run trained on one device resumes and
 evaluates on another; checkpoints are read onto the CPU and then moved (see
-`training/checkpoint.py`). Under torchrun every rank takes its own GPU, cuda:LOCAL_RANK.
+`runs/checkpoint.py`). Under torchrun every rank takes its own GPU, cuda:LOCAL_RANK.
 """
 
 from __future__ import annotations

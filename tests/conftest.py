@@ -10,8 +10,8 @@ import torch
 
 from stp.data.generate.locomotion import BehaviourConfig
 from stp.data.generation import generate_dataset
+from stp.runs.config import DataConfig, ModelConfig, TrainConfig
 from stp.tasks import get_task
-from stp.training.config import DataConfig, ModelConfig, TrainConfig
 
 TINY_STEPS = 3000
 

@@ -20,9 +20,9 @@ from cli_errors import one_line_error
 from stp.atomic import atomic_write, remove_stale_temporaries, remove_stale_temporaries_in
 from stp.cli import main
 from stp.data.d4rl import write_d4rl
+from stp.runs.config import TrainConfig, config_to_dict
+from stp.runs.run_dir import RunPaths, load_run
 from stp.training import checkpoint as checkpoint_module
-from stp.training.config import TrainConfig, config_to_dict
-from stp.training.run_dir import RunPaths, load_run
 from stp.training.trainer import resume_training, train
 
 
@@ -37,7 +37,7 @@ def _start_training(config: TrainConfig, tmp_path: Path, steps: int) -> subproce
     config_file = tmp_path / "writer.json"
     config_file.write_text(json.dumps(config_to_dict(dataclasses.replace(config, steps=steps))))
     script = (
-        "import json, sys; from stp.training.config import config_from_dict; "
+        "import json, sys; from stp.runs.config import config_from_dict; "
         "from stp.training.trainer import train; "
         "train(config_from_dict(json.load(open(sys.argv[1]))), progress=False)"
     )

@@ -21,8 +21,8 @@ from cli_errors import one_line_error
 from stp.cli import main
 from stp.data.d4rl import load_d4rl, write_d4rl
 from stp.data.episodes import DatasetError
-from stp.training.config import TrainConfig
-from stp.training.run_dir import RunPaths, load_run
+from stp.runs.config import TrainConfig
+from stp.runs.run_dir import RunPaths, load_run
 from stp.training.trainer import train
 
 STP = [sys.executable, "-m", "stp"]

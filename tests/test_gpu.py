@@ -13,9 +13,9 @@ import torch
 
 from stp.evaluation.evaluate import evaluate_run
 from stp.planning.planner import PlannerConfig, STPPlanner
-from stp.training.checkpoint import load_checkpoint
-from stp.training.config import TrainConfig
-from stp.training.run_dir import RunPaths, load_run
+from stp.runs.checkpoint import load_checkpoint
+from stp.runs.config import TrainConfig
+from stp.runs.run_dir import RunPaths, load_run
 from stp.training.trainer import resume_training, train
 
 pytestmark = pytest.mark.skipif(not torch.cuda.is_available(), reason="needs a CUDA GPU")

@@ -20,6 +20,7 @@ LAYERS: list[tuple[str, ...]] = [
     ("stp.tasks",),
     ("stp.data",),
     ("stp.models", "stp.objectives"),
+    ("stp.runs",),
     ("stp.training", "stp.planning"),
     ("stp.evaluation",),
     ("stp.cli", "stp.__main__"),
@@ -98,10 +99,27 @@ def test_every_module_has_a_layer() -> None:
 
 
 def test_the_checks_catch_an_upward_import_and_a_cycle() -> None:
-    assert upward_imports({"stp.envs.maze": {"stp.training.config"}}) == [
-        "stp.envs.maze (layer 1) imports stp.training.config (layer 5)"
+    assert upward_imports({"stp.envs.maze": {"stp.runs.config"}}) == [
+        "stp.envs.maze (layer 1) imports stp.runs.config (layer 5)"
     ]
     graph = {"stp.data.a": {"stp.data.b"}, "stp.data.b": {"stp.data.a"}}
     assert import_cycles(graph) == [("stp.data.a", "stp.data.b")]
     with pytest.raises(AssertionError, match="in no layer"):
         layer_of("stp_other.module")
+
+
+def test_inference_does_not_import_the_training_package():
+    """Planning and evaluation read runs through stp.runs; they run without the trainer."""
+    readers = {
+        name: imports
+        for name, imports in package_imports().items()
+        if name.startswith(("stp.planning", "stp.evaluation", "stp.runs"))
+    }
+    assert readers
+    offending = sorted(
+        f"{name} imports {target}"
+        for name, imports in readers.items()
+        for target in imports
+        if target == "stp.training" or target.startswith("stp.training.")
+    )
+    assert not offending, offending

@@ -9,7 +9,7 @@ from typing import Any
 
 import pytest
 
-from stp.training.config import TrainConfig
+from stp.runs.config import TrainConfig
 
 ray = pytest.importorskip("ray")
 sys.path.insert(0, str(Path(__file__).resolve().parents[1] / "benchmarks"))

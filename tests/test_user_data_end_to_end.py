@@ -10,8 +10,8 @@ import numpy as np
 import pytest
 
 from stp.cli import main
+from stp.runs.run_dir import read_config
 from stp.tasks import get_task
-from stp.training.run_dir import read_config
 
 # (task, how the data are named): every task is read from both layouts.
 CASES = [

@@ -24,8 +24,8 @@ from stp.evaluation.scores import (
     summarize,
 )
 from stp.planning.planner import PlannerConfig, STPPlanner
+from stp.runs.run_dir import RunPaths, load_run
 from stp.storage import check_writable
-from stp.training.run_dir import RunPaths, load_run
 
 
 def evaluate_run(

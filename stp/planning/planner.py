@@ -25,8 +25,8 @@ from stp.envs.layouts import task_layout
 from stp.envs.maze import feasibility_penalty
 from stp.planning.compiled import CompiledShortcut
 from stp.planning.sampler import sample_plans, warm_start
+from stp.runs.run_dir import TrainedRun
 from stp.tasks import FeasibilityMode, TaskSpec
-from stp.training.run_dir import TrainedRun
 
 # K beyond this is a typo, not a setting: it is K network calls per decision.
 MAX_SAMPLING_STEPS = 1000

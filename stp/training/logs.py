@@ -9,7 +9,7 @@ from contextlib import nullcontext, suppress
 from torch.utils.tensorboard import SummaryWriter
 
 from stp.atomic import atomic_write
-from stp.training.run_dir import RunPaths
+from stp.runs.run_dir import RunPaths
 
 LOSS_KEYS = ("loss_fm", "loss_sc", "loss_critic", "loss_id")
 

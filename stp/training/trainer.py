@@ -37,33 +37,26 @@ from stp.models.networks import STPNetworks
 from stp.objectives.critic import critic_loss
 from stp.objectives.inverse_dynamics import inverse_dynamics_loss
 from stp.objectives.shortcut import shortcut_loss, shortcut_targets, state_weights
-from stp.tasks import TaskSpec
-from stp.training.checkpoint import (
+from stp.runs.checkpoint import (
     CheckpointError,
     check_compatible,
     checkpoint_payload,
-    restore_generator,
     run_meta,
     save_checkpoint,
 )
-from stp.training.config import (
+from stp.runs.config import (
     DataConfig,
     TrainConfig,
     is_resolved,
     resolve_config,
     run_task,
 )
+from stp.runs.run_dir import RunPaths, check_config_matches, load_weights
+from stp.tasks import TaskSpec
 from stp.training.distributed import Ranks, process_group, rank_seed
 from stp.training.logs import SilentLog, TrainingLog
 from stp.training.replicas import Replicas
-from stp.training.run_dir import (
-    RunPaths,
-    check_config_matches,
-    load_weights,
-    resume_checkpoint,
-    resume_config,
-    write_config,
-)
+from stp.training.resuming import resume_checkpoint, resume_config, write_config
 from stp.training.run_lock import run_lock
 
 
@@ -349,6 +342,30 @@ def build(
     if weights is not None:
         weights = weights.to(ranks.device)
     return TrainingState(networks, optimizer, generator, step, replicas, ranks, weights)
+
+
+def restore_generator(
+    generator: torch.Generator, payload: dict[str, Any], seed: int, rank: int
+) -> None:
+    """This rank's saved generator state; on another kind of device, a fresh stream.
+
+    A CPU generator's state does not fit a CUDA one (or the reverse), so a run resumed on
+    another device type goes on with a generator seeded from (seed, rank, step), and says so.
+    """
+    meta = payload["meta"]
+    if meta["generator_device"] == generator.device.type:
+        states = payload.get("generators") or [payload["generator"]]
+        generator.set_state(states[rank])
+        return
+    generator.manual_seed(rank_seed(seed, rank, meta["step"]))
+    if rank == 0:
+        print(
+            f"note: this run's random generator was on {meta['generator_device']}, this one is "
+            f"on {generator.device.type}; from step {meta['step']} batches and noise come "
+            "from a new stream of the same seed (the run goes on, but not bit for bit as it "
+            f"would on {meta['generator_device']})",
+            file=sys.stderr,
+        )
 
 
 def make_optimizer(

@@ -16,9 +16,9 @@ from stp.data.episodes import DatasetError
 from stp.data.sources import load_training_episodes
 from stp.envs.antmaze import ANTMAZE_LAYOUTS, AntMazeEnv, mean_goal_xy
 from stp.envs.gym_antmaze import GymAntMazeEnv
+from stp.runs.config import DataConfig, TrainConfig, resolve_config, run_task
+from stp.runs.run_dir import read_config
 from stp.tasks import get_task
-from stp.training.config import DataConfig, TrainConfig, resolve_config, run_task
-from stp.training.run_dir import read_config
 
 STEPS = 300  # transitions in the small file: one 1001-step episode cut short
 ARRIVAL = 280  # the step whose next state is put on the goal (a path of a quarter plan)

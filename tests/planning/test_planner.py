@@ -12,9 +12,9 @@ from stp.data.windows import Normalizer
 from stp.models.networks import STPNetworks
 from stp.planning.planner import PlannerConfig, STPPlanner, shift_one_step
 from stp.planning.sampler import sample_plans, warm_start
+from stp.runs.config import ModelConfig
+from stp.runs.run_dir import TrainedRun
 from stp.tasks import get_task
-from stp.training.config import ModelConfig
-from stp.training.run_dir import TrainedRun
 
 OBS, ACT, HORIZON = 4, 2, 4
 

@@ -14,10 +14,10 @@ import pytest
 import torch
 
 from stp.device import DeviceError, check_bf16, resolve_device
-from stp.training.checkpoint import CheckpointError, load_checkpoint
-from stp.training.config import TrainConfig, config_to_dict
+from stp.runs.checkpoint import CheckpointError, load_checkpoint
+from stp.runs.config import TrainConfig, config_to_dict
+from stp.runs.run_dir import RunPaths
 from stp.training.distributed import rank_seed
-from stp.training.run_dir import RunPaths
 from stp.training.trainer import resume_training
 
 REPO = Path(__file__).resolve().parents[2]
@@ -33,7 +33,7 @@ WORKER = textwrap.dedent(
     import torch.distributed as dist
 
     from stp.training import trainer
-    from stp.training.config import config_from_dict
+    from stp.runs.config import config_from_dict
 
     configs, out = json.loads(Path(sys.argv[1]).read_text()), Path(sys.argv[2])
     torch.set_num_threads(1)

@@ -17,10 +17,10 @@ import h5py
 import pytest
 import torch
 
+from stp.runs.checkpoint import CheckpointError, load_checkpoint
+from stp.runs.config import TrainConfig, config_to_dict
+from stp.runs.run_dir import RunPaths, load_run, read_config
 from stp.training import trainer
-from stp.training.checkpoint import CheckpointError, load_checkpoint
-from stp.training.config import TrainConfig, config_to_dict
-from stp.training.run_dir import RunPaths, load_run, read_config
 from stp.training.trainer import TrainingDiverged, resume_training, train
 
 
@@ -63,7 +63,7 @@ def test_resume_after_kill_matches_an_uninterrupted_run(tiny_config: TrainConfig
     config = TrainConfig(**{**tiny_config.__dict__, "run_dir": killed, "steps": 400})
     config_file.write_text(json.dumps(config_to_dict(config)))
     script = (
-        "import json, sys; from stp.training.config import config_from_dict; "
+        "import json, sys; from stp.runs.config import config_from_dict; "
         "from stp.training.trainer import train; "
         "train(config_from_dict(json.load(open(sys.argv[1]))), progress=False)"
     )
@@ -171,7 +171,7 @@ def test_resume_with_more_steps_extends_a_finished_run(tiny_config: TrainConfig)
 
 
 def test_steps_default_to_the_tasks_when_not_given(tiny_config: TrainConfig):
-    from stp.training.config import resolve_config
+    from stp.runs.config import resolve_config
 
     config = resolve_config(dataclasses.replace(tiny_config, steps=None))
     assert config.steps == 6000
@@ -186,7 +186,7 @@ def test_steps_default_to_the_tasks_when_not_given(tiny_config: TrainConfig):
 
 def test_position_weight_defaults_to_the_tasks_under_the_cpu_preset(tiny_config: TrainConfig):
     from stp.objectives.shortcut import ShortcutObjectiveConfig
-    from stp.training.config import resolve_config
+    from stp.runs.config import resolve_config
 
     def weight(task: str, preset: str = "cpu", given: float | None = None) -> float | None:
         objective = ShortcutObjectiveConfig(position_weight=given)
@@ -217,8 +217,8 @@ def test_fused_adamw_step_matches_the_plain_one(tiny_config: TrainConfig):
 
     from stp.data.sources import load_task_episodes
     from stp.data.windows import WindowDataset
+    from stp.runs.config import resolve_config
     from stp.tasks import get_task
-    from stp.training.config import resolve_config
     from stp.training.distributed import Ranks
     from stp.training.trainer import build, make_optimizer, train_step
 

@@ -1,28 +1,26 @@
-"""The run directory: config, checkpoints, logs and evaluation results; start or resume."""
+"""A run directory: where its config, checkpoints, logs and evaluations are, and how a
+run is read back for planning."""
 
 from __future__ import annotations
 
 import contextlib
-import dataclasses
 import json
 from dataclasses import dataclass
 from pathlib import Path
 
 import torch
 
-from stp.atomic import atomic_write
 from stp.data.windows import Normalizer
 from stp.device import resolve_device
 from stp.models.networks import STPNetworks
-from stp.tasks import TaskSpec
-from stp.training.checkpoint import CheckpointError, load_checkpoint
-from stp.training.config import (
+from stp.runs.checkpoint import CheckpointError, load_checkpoint
+from stp.runs.config import (
     TrainConfig,
     config_from_dict,
     config_to_dict,
-    is_resolved,
     run_task,
 )
+from stp.tasks import TaskSpec
 
 
 @dataclass(frozen=True)
@@ -59,29 +57,6 @@ class RunPaths:
         return ([self.last] if self.last.exists() else []) + periodic
 
 
-def write_config(paths: RunPaths, config: TrainConfig) -> None:
-    text = json.dumps(config_to_dict(config), indent=2) + "\n"
-    atomic_write(paths.config, lambda tmp: tmp.write_text(text))
-
-
-def resume_checkpoint(paths: RunPaths) -> tuple[Path, dict] | None:
-    """(file, payload) a resume starts from: last.pt, or where it is missing or unreadable
-    (a full disk, a deleted file) the newest readable step_*.pt; None if the run has no
-    checkpoint file at all. Unreadable files only: one error naming them."""
-    unreadable = []
-    for path in paths.checkpoints():
-        try:
-            return path, load_checkpoint(path)
-        except CheckpointError:
-            unreadable.append(path.name)
-    if unreadable:
-        raise CheckpointError(
-            f"{paths.root}: no readable checkpoint to resume from ({', '.join(unreadable)} "
-            "unreadable); delete the run directory to start over"
-        )
-    return None
-
-
 def read_config(run_dir: Path) -> TrainConfig:
     paths = RunPaths(Path(run_dir))
     if not paths.config.is_file():
@@ -104,33 +79,6 @@ def read_config(run_dir: Path) -> TrainConfig:
 def changed_keys(saved: dict, wanted: dict, ignored: tuple[str, ...]) -> list[str]:
     """The top-level config keys (sections) on which two config dicts disagree."""
     return sorted(k for k in wanted if k not in ignored and saved.get(k) != wanted[k])
-
-
-def resumes(config: TrainConfig) -> bool:
-    """Whether `config`'s run directory holds this very run (resume) or nothing (start).
-
-    A directory holding a run with other settings is refused: its checkpoints would mix
-    two runs. Used by `stp run` and the benchmarks, which rerun the same command.
-    """
-    assert is_resolved(config), "resolve_config() first"
-    paths = RunPaths(Path(config.run_dir))  # type: ignore[arg-type]
-    if not paths.checkpoints():
-        return False
-    saved = config_to_dict(read_config(paths.root))
-    wanted = config_to_dict(config)
-    changed = changed_keys(saved, wanted, ignored=("run_dir",))
-    if changed:
-        raise FileExistsError(
-            f"{paths.root} holds a run with other settings ({', '.join(changed)}); "
-            "pass another --run-dir, or delete it to start over"
-        )
-    return True
-
-
-def resume_config(run_dir: Path, steps: int | None = None) -> TrainConfig:
-    """The saved config of the run in `run_dir`, its end moved to `steps` if given."""
-    config = dataclasses.replace(read_config(run_dir), run_dir=Path(run_dir))
-    return config if steps is None else dataclasses.replace(config, steps=steps)
 
 
 @dataclass
@@ -195,8 +143,8 @@ def check_config_matches(paths: RunPaths, config: TrainConfig, payload: dict) ->
     saved = payload.get("config")
     if saved is None:
         return
-    # A checkpoint from before a config key was added gets that key's default; one with
-    # keys this version does not know is compared as it is.
+    # Keys missing from the checkpoint's copy get their defaults; keys this version does
+    # not know are compared as they are.
     with contextlib.suppress(TypeError, KeyError):
         saved = config_to_dict(config_from_dict(saved))
     wanted = config_to_dict(config)

@@ -8,15 +8,13 @@ holds every rank's under torchrun), `normalizer` and `return_scaler`.
 
 from __future__ import annotations
 
-import sys
 from pathlib import Path
 from typing import TYPE_CHECKING, Any
 
 import torch
 
 from stp.atomic import atomic_write
-from stp.training.config import TrainConfig, config_to_dict
-from stp.training.distributed import rank_seed
+from stp.runs.config import TrainConfig, config_to_dict
 
 if TYPE_CHECKING:
     from stp.data.windows import WindowDataset
@@ -159,28 +157,4 @@ def check_compatible(
             f"{path}: checkpoint was trained on other data (fingerprint {trained_on}, this data "
             f"{data_fingerprint}): the dataset changed since the run started; resume with "
             "its original data or start a new run directory"
-        )
-
-
-def restore_generator(
-    generator: torch.Generator, payload: dict[str, Any], seed: int, rank: int
-) -> None:
-    """This rank's saved generator state; on another kind of device, a fresh stream.
-
-    A CPU generator's state does not fit a CUDA one (or the reverse), so a run resumed on
-    another device type goes on with a generator seeded from (seed, rank, step), and says so.
-    """
-    meta = payload["meta"]
-    if meta["generator_device"] == generator.device.type:
-        states = payload.get("generators") or [payload["generator"]]
-        generator.set_state(states[rank])
-        return
-    generator.manual_seed(rank_seed(seed, rank, meta["step"]))
-    if rank == 0:
-        print(
-            f"note: this run's random generator was on {meta['generator_device']}, this one is "
-            f"on {generator.device.type}; from step {meta['step']} batches and noise come "
-            "from a new stream of the same seed (the run goes on, but not bit for bit as it "
-            f"would on {meta['generator_device']})",
-            file=sys.stderr,
         )
