@@ -7,6 +7,7 @@ from pathlib import Path
 import numpy as np
 import pytest
 
+import stp.data.generate.maze as maze_generator
 from stp.data.d4rl import load_d4rl
 from stp.data.episodes import DatasetError
 from stp.data.generate.maze import generate_maze2d
@@ -14,7 +15,12 @@ from stp.data.generation import generate_dataset, generate_if_missing
 from stp.data.paths import generated_dataset_path
 from stp.data.sources import load_task_episodes
 from stp.envs.maze import D4RL_GOAL_RADIUS, MAZE_LAYOUTS
-from stp.envs.maze_controller import SOLVE_THRESHOLD, grid_distances
+from stp.envs.maze_controller import (
+    SOLVE_THRESHOLD,
+    WAYPOINT_JITTER,
+    WaypointController,
+    grid_distances,
+)
 from stp.tasks import get_task
 
 UMAZE = MAZE_LAYOUTS["umaze"]
@@ -65,6 +71,37 @@ def test_actions_within_bounds_and_noisy(data) -> None:
     assert actions.min() >= -1.0 and actions.max() <= 1.0
     assert actions.std() > 0.1
     assert (np.abs(actions) == 1.0).any()  # clipping happens with N(0, 0.5^2) noise
+
+
+def step_to_step_action_change(data: dict[str, np.ndarray]) -> float:
+    """Median |a_t - a_(t-1)| within paths: the PD action moves smoothly, noise does not."""
+    actions, ends = data["actions"], data["timeouts"]
+    same_path = ~ends[:-1]
+    return float(np.median(np.abs(np.diff(actions, axis=0))[same_path]))
+
+
+def test_actions_carry_d4rls_noise_and_the_check_sees_its_absence(data, monkeypatch) -> None:
+    # N(0, 0.5^2) per step: differences of two draws have std 0.71, median |.| about 0.45
+    # before clipping.
+    assert step_to_step_action_change(data) > 0.25
+    monkeypatch.setattr(maze_generator, "ACTION_NOISE", 0.0)
+    quiet = generate_maze2d(UMAZE, 1000, seed=0, max_path_steps=MAX_PATH, progress=False)
+    assert step_to_step_action_change(quiet) < 0.1
+
+
+def test_waypoints_are_jittered_uniformly_as_d4rls(monkeypatch) -> None:
+    controller = WaypointController(MAZE_LAYOUTS["large"], np.random.default_rng(0))
+    offsets = []
+    for _ in range(200):
+        controller.set_target(MAZE_LAYOUTS["large"].cell_center(np.array([1, 1])), (7, 10))
+        cells = [MAZE_LAYOUTS["large"].xy_to_cell(w) for w in controller.waypoints[:-1]]
+        centres = np.array([MAZE_LAYOUTS["large"].cell_center(np.array(c)) for c in cells])
+        offsets.append(np.array(controller.waypoints[:-1]) - centres)
+    offsets = np.concatenate(offsets)  # every intermediate waypoint's offset from its cell
+    assert np.abs(offsets).max() <= WAYPOINT_JITTER
+    # U(-0.1, 0.1): standard deviation 0.1 / sqrt(3), within 5%.
+    assert offsets.std(axis=0) == pytest.approx([WAYPOINT_JITTER / np.sqrt(3)] * 2, rel=0.05)
+    np.testing.assert_array_equal(controller.waypoints[-1], controller.target_xy)  # not moved
 
 
 def test_no_observation_inside_a_wall(data) -> None:
