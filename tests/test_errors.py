@@ -5,6 +5,7 @@ from __future__ import annotations
 import dataclasses
 import json
 import os
+import re
 import signal
 import subprocess
 import sys
@@ -20,9 +21,9 @@ from cli_errors import one_line_error
 from stp.atomic import atomic_write, remove_stale_temporaries, remove_stale_temporaries_in
 from stp.cli import main
 from stp.data.d4rl import write_d4rl
+from stp.runs import checkpoint as checkpoint_module
 from stp.runs.config import TrainConfig, config_to_dict
 from stp.runs.run_dir import RunPaths, load_run
-from stp.training import checkpoint as checkpoint_module
 from stp.training.trainer import resume_training, train
 
 
@@ -265,14 +266,16 @@ def test_stale_temporary_files_of_dead_processes_are_removed(tmp_path: Path):
     assert [p.name for p in tmp_path.iterdir()] == ["data.hdf5"]
 
 
-def _killed_then_rerun(argv: list[str], log: Path, marker, seconds: float) -> None:
-    """Start `stp argv` (stderr to `log`), kill -9 it `seconds` after `marker()`, rerun it."""
+def _killed_then_rerun(argv: list[str], log: Path, pattern: str) -> None:
+    """Start `stp argv` (stderr to `log`), kill -9 it as soon as `pattern` shows in its
+    stderr (a progress bar part way), then run it again to the end."""
     with log.open("w") as stderr:
         process = subprocess.Popen([sys.executable, "-m", "stp", *argv], stderr=stderr)
         deadline = time.monotonic() + 120
-        while not marker() and time.monotonic() < deadline and process.poll() is None:
-            time.sleep(0.02)
-        time.sleep(seconds)
+        while not re.search(pattern, log.read_text()):
+            assert process.poll() is None, f"it finished before {pattern!r} showed"
+            assert time.monotonic() < deadline, f"{pattern!r} never showed"
+            time.sleep(0.01)  # polling the log, not timing the kill
         process.send_signal(signal.SIGKILL)
         assert process.wait() == -signal.SIGKILL, "it finished before the kill; lengthen the job"
     subprocess.run([sys.executable, "-m", "stp", *argv], check=True, capture_output=True)
@@ -285,12 +288,12 @@ def test_killed_data_generation_and_evaluation_finish_as_if_uninterrupted(
     from stp.tasks import get_task
 
     data = tmp_path / "data"
-    generate = ["data", "generate", "maze2d-umaze", "--num-transitions", "30000",
+    generate = ["data", "generate", "maze2d-umaze", "--num-transitions", "20000",
                 "--data-dir", str(data)]  # fmt: skip
     log = tmp_path / "stderr.log"
-    # Killed once its progress bar shows (the collection takes about 2 s of its 4-5 s).
-    _killed_then_rerun(generate, log, lambda: "maze2d-umaze:" in log.read_text(), seconds=0.3)
-    clean = generate_dataset(get_task("maze2d-umaze"), 30000, 0, tmp_path / "clean", False)
+    # Killed part way through the collection: its progress bar between 10% and 89%.
+    _killed_then_rerun(generate, log, r"maze2d-umaze:\s+[1-8]\d%")
+    clean = generate_dataset(get_task("maze2d-umaze"), 20000, 0, tmp_path / "clean", False)
     with h5py.File(data / clean.name) as a, h5py.File(clean) as b:
         np.testing.assert_array_equal(a["observations"][()], b["observations"][()])
     assert sorted(p.name for p in data.iterdir()) == [clean.name]  # no temporary file left
@@ -298,7 +301,8 @@ def test_killed_data_generation_and_evaluation_finish_as_if_uninterrupted(
     run_dir = trained_tiny(tiny_config)
     evaluate = ["evaluate", str(run_dir), "--episodes", "3", "--parallel", "1",
                 "--candidates", "4", "--no-plot"]  # fmt: skip
-    _killed_then_rerun(evaluate, log, lambda: (run_dir / "eval").exists(), seconds=1.0)
+    # Killed inside the second of three episodes (300 steps each).
+    _killed_then_rerun(evaluate, log, r"evaluate maze2d-umaze:\s+[4-5]\d%")
     (result,) = (run_dir / "eval").glob("*.json")
     after_kill = json.loads(result.read_text())
     result.unlink()
