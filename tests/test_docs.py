@@ -91,3 +91,13 @@ def test_readme_layout_names_every_module():
     named = layout_modules()
     assert not modules - named, f"README's layout misses {sorted(modules - named)}"
     assert not named - modules, f"README's layout names missing {sorted(named - modules)}"
+
+
+def test_readmes_python_example_imports_what_exists():
+    text = (REPO / "README.md").read_text()
+    code = text[
+        text.index("```python") + len("```python") : text.index("```", text.index("```python") + 9)
+    ]
+    imports = [line for line in code.splitlines() if line.startswith(("from ", "import "))]
+    assert imports
+    exec("\n".join(imports), {})  # the README's own import lines
