@@ -156,9 +156,9 @@ def train_command(
         _after_interrupt(lambda: _resume_hint(resume))
         run_dir = resume_training(resume, config.steps, device=device, bf16=bf16)
     else:
-        config = resolve_config(config)
-        _after_interrupt(lambda: _resume_hint(config.run_dir))  # type: ignore[arg-type]
-        run_dir = train(config, device=device, bf16=bf16)
+        run_config = resolve_config(config)
+        _after_interrupt(lambda: _resume_hint(run_config.run_dir))
+        run_dir = train(run_config, device=device, bf16=bf16)
     if launched_rank() == 0:
         print(f"run directory: {run_dir}")
     return run_dir

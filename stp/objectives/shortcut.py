@@ -119,9 +119,9 @@ def shortcut_targets(
     return ShortcutTargets(x_t=x_t, t=t, d=d, target=target, bootstrap=bootstrap)
 
 
-def state_weights(obs_dim: int, position_weight: float) -> torch.Tensor | None:
+def state_weights(obs_dim: int, position_weight: float | None) -> torch.Tensor | None:
     """Per-dimension loss weights (mean 1) with x, y weighted `position_weight` : 1."""
-    if position_weight == 1.0:
+    if position_weight is None or position_weight == 1.0:
         return None
     weights = torch.ones(obs_dim)
     weights[:2] = position_weight

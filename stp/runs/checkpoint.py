@@ -14,7 +14,7 @@ from typing import TYPE_CHECKING, Any
 import torch
 
 from stp.atomic import atomic_write
-from stp.runs.config import TrainConfig, config_to_dict
+from stp.runs.config import RunConfig, config_to_dict
 
 if TYPE_CHECKING:
     from stp.data.windows import WindowDataset
@@ -77,7 +77,7 @@ def load_checkpoint(path: Path) -> dict[str, Any]:
 
 def run_meta(
     task: TaskSpec,
-    config: TrainConfig,
+    config: RunConfig,
     dataset: WindowDataset,
     data_fingerprint: str,
     world_size: int,
@@ -103,7 +103,7 @@ def run_meta(
 
 def checkpoint_payload(
     meta: dict[str, Any],
-    config: TrainConfig,
+    config: RunConfig,
     networks: STPNetworks,
     optimizer: torch.optim.Optimizer,
     dataset: WindowDataset,

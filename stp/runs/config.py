@@ -105,16 +105,38 @@ def config_from_dict(raw: dict) -> TrainConfig:
         data[key] = Path(data[key]) if data[key] is not None else None
     model = raw.pop("model")
     run_dir = raw.pop("run_dir")
-    return TrainConfig(
+    fields = dict(
         **raw,
         objective=objective,
         data=DataConfig(**data),
         model=ModelConfig(**model) if model is not None else None,
         run_dir=Path(run_dir) if run_dir is not None else None,
     )
+    resolved = [f.name for f in dataclasses.fields(RunConfig) if f.name in RESOLVED_FIELDS]
+    if all(fields[name] is not None for name in resolved):
+        return RunConfig(**fields)  # what a run saves
+    return TrainConfig(**fields)
 
 
-def resolve_config(config: TrainConfig) -> TrainConfig:
+# What resolve_config fills in; a RunConfig has none of them None.
+RESOLVED_FIELDS = ("steps", "horizon", "stride", "discount", "reward_shift", "run_dir", "model")
+
+
+@dataclass(kw_only=True)
+class RunConfig(TrainConfig):
+    """A TrainConfig with every task-dependent default filled in (`resolve_config`): what a
+    run saves in config.json and all that training and loading read."""
+
+    steps: int
+    horizon: int
+    stride: int
+    discount: float
+    reward_shift: float
+    run_dir: Path
+    model: tyro.conf.Suppress[ModelConfig]
+
+
+def resolve_config(config: TrainConfig) -> RunConfig:
     """Fill every task-dependent default, so the saved config says exactly what ran.
 
     The only place these defaults are resolved; everything downstream reads the result.
@@ -133,17 +155,21 @@ def resolve_config(config: TrainConfig) -> TrainConfig:
         discount, reward_shift = 0.99, 0.0  # the sparse-reward target of those episodes
     data = config.data
     environment = recorded_environment(task, data.source, data.path, data.minari_id)
-    return dataclasses.replace(
-        config,
-        environment=environment,
-        steps=config.steps if config.steps is not None else task.train_steps,
-        horizon=task.horizon if config.horizon is None else config.horizon,
-        stride=task.stride if config.stride is None else config.stride,
-        discount=config.discount if config.discount is not None else discount,
-        reward_shift=config.reward_shift if config.reward_shift is not None else reward_shift,
-        model=config.model or model_preset(config.preset, task.domain),
-        objective=dataclasses.replace(config.objective, position_weight=weight),
-        run_dir=config.run_dir or Path("runs") / f"{config.task}-{config.preset}-seed{config.seed}",
+    given = {f.name: getattr(config, f.name) for f in dataclasses.fields(TrainConfig)}
+    return RunConfig(
+        **{
+            **given,
+            "environment": environment,
+            "steps": config.steps if config.steps is not None else task.train_steps,
+            "horizon": task.horizon if config.horizon is None else config.horizon,
+            "stride": task.stride if config.stride is None else config.stride,
+            "discount": config.discount if config.discount is not None else discount,
+            "reward_shift": reward_shift if config.reward_shift is None else config.reward_shift,
+            "model": config.model or model_preset(config.preset, task.domain),
+            "run_dir": config.run_dir
+            or Path("runs") / f"{config.task}-{config.preset}-seed{config.seed}",
+            "objective": dataclasses.replace(config.objective, position_weight=weight),
+        }
     )
 
 
@@ -153,9 +179,3 @@ def run_task(config: TrainConfig) -> TaskSpec:
     if task.domain == "antmaze":
         task = dataclasses.replace(task, environment=config.environment)
     return task
-
-
-def is_resolved(config: TrainConfig) -> bool:
-    fields = (config.steps, config.horizon, config.stride, config.discount, config.reward_shift,
-              config.objective.position_weight)  # fmt: skip
-    return None not in (*fields, config.model, config.run_dir)

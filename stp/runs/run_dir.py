@@ -15,6 +15,8 @@ from stp.device import resolve_device
 from stp.models.networks import STPNetworks
 from stp.runs.checkpoint import CheckpointError, load_checkpoint
 from stp.runs.config import (
+    RESOLVED_FIELDS,
+    RunConfig,
     TrainConfig,
     config_from_dict,
     config_to_dict,
@@ -57,15 +59,16 @@ class RunPaths:
         return ([self.last] if self.last.exists() else []) + periodic
 
 
-def read_config(run_dir: Path) -> TrainConfig:
+def read_config(run_dir: Path) -> RunConfig:
+    """The run's saved config: config.json, or where it is lost the checkpoint's copy."""
     paths = RunPaths(Path(run_dir))
     if not paths.config.is_file():
         if paths.last.is_file():  # config.json lost: every checkpoint keeps a copy
-            return config_from_dict(load_checkpoint(paths.last)["config"])
+            return _saved(config_from_dict(load_checkpoint(paths.last)["config"]), paths.last)
         raise FileNotFoundError(f"{paths.config}: not a run directory (no config.json)")
     fix = "fix it, or delete it to use the copy kept in checkpoints/last.pt"
     try:
-        return config_from_dict(json.loads(paths.config.read_text()))
+        return _saved(config_from_dict(json.loads(paths.config.read_text())), paths.config)
     except json.JSONDecodeError as error:
         raise CheckpointError(
             f"{paths.config}: not valid JSON ({error.msg} at line {error.lineno}); {fix}"
@@ -74,6 +77,16 @@ def read_config(run_dir: Path) -> TrainConfig:
         raise CheckpointError(
             f"{paths.config}: not an stp training config ({error}); {fix}"
         ) from None
+
+
+def _saved(config: TrainConfig, source: Path) -> RunConfig:
+    if not isinstance(config, RunConfig):
+        missing = [name for name in RESOLVED_FIELDS if getattr(config, name) is None]
+        raise CheckpointError(
+            f"{source}: a run's config names every setting, this one leaves "
+            f"{', '.join(missing)} unset; restore the run's config.json"
+        )
+    return config
 
 
 def changed_keys(saved: dict, wanted: dict, ignored: tuple[str, ...]) -> list[str]:
@@ -108,7 +121,7 @@ def load_run(run_dir: Path, device: str | torch.device = "cpu") -> TrainedRun:
         meta["obs_dim"],
         meta["action_dim"],
         meta["horizon"],
-        config.model,  # type: ignore[arg-type]  # filled in by resolve_config
+        config.model,
         relative_xy=meta["relative_xy"],
     )
     load_weights(networks, payload["networks"], paths)
@@ -138,7 +151,7 @@ def load_weights(networks: STPNetworks, weights: dict, paths: RunPaths) -> None:
         ) from None
 
 
-def check_config_matches(paths: RunPaths, config: TrainConfig, payload: dict) -> None:
+def check_config_matches(paths: RunPaths, config: RunConfig, payload: dict) -> None:
     """config.json must describe the run its checkpoint holds (its end may have moved)."""
     saved = payload.get("config")
     if saved is None:

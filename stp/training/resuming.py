@@ -9,11 +9,11 @@ from pathlib import Path
 
 from stp.atomic import atomic_write
 from stp.runs.checkpoint import CheckpointError, load_checkpoint
-from stp.runs.config import TrainConfig, config_to_dict, is_resolved
+from stp.runs.config import RunConfig, config_to_dict
 from stp.runs.run_dir import RunPaths, changed_keys, read_config
 
 
-def write_config(paths: RunPaths, config: TrainConfig) -> None:
+def write_config(paths: RunPaths, config: RunConfig) -> None:
     text = json.dumps(config_to_dict(config), indent=2) + "\n"
     atomic_write(paths.config, lambda tmp: tmp.write_text(text))
 
@@ -36,14 +36,13 @@ def resume_checkpoint(paths: RunPaths) -> tuple[Path, dict] | None:
     return None
 
 
-def resumes(config: TrainConfig) -> bool:
+def resumes(config: RunConfig) -> bool:
     """Whether `config`'s run directory holds this very run (resume) or nothing (start).
 
     A directory holding a run with other settings is refused: its checkpoints would mix
     two runs. Used by `stp run` and the benchmarks, which rerun the same command.
     """
-    assert is_resolved(config), "resolve_config() first"
-    paths = RunPaths(Path(config.run_dir))  # type: ignore[arg-type]
+    paths = RunPaths(config.run_dir)
     if not paths.checkpoints():
         return False
     saved = config_to_dict(read_config(paths.root))
@@ -57,7 +56,7 @@ def resumes(config: TrainConfig) -> bool:
     return True
 
 
-def resume_config(run_dir: Path, steps: int | None = None) -> TrainConfig:
+def resume_config(run_dir: Path, steps: int | None = None) -> RunConfig:
     """The saved config of the run in `run_dir`, its end moved to `steps` if given."""
     config = dataclasses.replace(read_config(run_dir), run_dir=Path(run_dir))
     return config if steps is None else dataclasses.replace(config, steps=steps)

@@ -46,8 +46,8 @@ from stp.runs.checkpoint import (
 )
 from stp.runs.config import (
     DataConfig,
+    RunConfig,
     TrainConfig,
-    is_resolved,
     resolve_config,
     run_task,
 )
@@ -92,10 +92,9 @@ def train(
     runs, not what it is: neither is saved in the config, and a run resumes on any device.
     Under torchrun this process is one rank of a data-parallel run.
     """
-    if not is_resolved(config):
-        config = resolve_config(config)
+    config = config if isinstance(config, RunConfig) else resolve_config(config)
     task = run_task(config)
-    paths = RunPaths(Path(config.run_dir))  # type: ignore[arg-type]
+    paths = RunPaths(config.run_dir)
     with process_group(device) as ranks, ExitStack() as held:
         check_bf16(bf16, ranks.device)
 
@@ -116,7 +115,7 @@ def train(
 
 
 def _train(
-    config: TrainConfig,
+    config: RunConfig,
     task: TaskSpec,
     paths: RunPaths,
     payload: dict[str, Any] | None,
@@ -132,7 +131,7 @@ def _train(
     # 1. Data: windows, critic targets and inverse-dynamics tuples (every rank loads them).
     episodes, id_episodes = training_episodes(task, config.data)
     check_task_dimensions(task, episodes)
-    check_windows(episodes, config.horizon, config.stride)  # type: ignore[arg-type]
+    check_windows(episodes, config.horizon, config.stride)
     fingerprint = episodes.fingerprint()
     if payload is not None:
         check_compatible(
@@ -154,7 +153,7 @@ def _train(
     meta = run_meta(task, config, dataset, fingerprint, ranks.world_size, ranks.device.type)
 
     # 3. Step, log, checkpoint.
-    steps: int = config.steps  # type: ignore[assignment]
+    steps = config.steps
     with TrainingLog(paths, state.step) if ranks.writes else SilentLog() as log:
         bar = tqdm(
             range(state.step, steps),
@@ -222,7 +221,7 @@ def training_episodes(task: TaskSpec, data: DataConfig) -> tuple[Episodes, Episo
 
 def training_windows(
     task: TaskSpec,
-    config: TrainConfig,
+    config: RunConfig,
     episodes: Episodes,
     normalizer: Normalizer | None = None,
     return_scaler: ReturnScaler | None = None,
@@ -232,14 +231,14 @@ def training_windows(
     `episodes`, unless given)."""
     return WindowDataset(
         episodes,
-        config.horizon,  # type: ignore[arg-type]
-        config.stride,  # type: ignore[arg-type]
-        config.discount,  # type: ignore[arg-type]
+        config.horizon,
+        config.stride,
+        config.discount,
         task.absorbing_end,
         normalizer=normalizer,
         return_scaler=return_scaler,
         terminal_penalty=task.terminal_penalty,
-        reward_shift=config.reward_shift,  # type: ignore[arg-type]
+        reward_shift=config.reward_shift,
         # AntMaze pads at rest under both settings, as its runs before goal paths did.
         rest_dims=task.velocity_dims
         if config.data.maze_paths == "goal" or task.domain == "antmaze"
@@ -264,7 +263,7 @@ def resume_training(
         return train(config, resume=True, progress=progress, device=device, bf16=bf16)
 
 
-def restore(paths: RunPaths, config: TrainConfig, world_size: int = 1) -> dict[str, Any]:
+def restore(paths: RunPaths, config: RunConfig, world_size: int = 1) -> dict[str, Any]:
     """The checkpoint of the run to resume: last.pt, else the newest readable step_*.pt
     (said in one line); a run without any is refused rather than started over.
 
@@ -285,7 +284,7 @@ def restore(paths: RunPaths, config: TrainConfig, world_size: int = 1) -> dict[s
             file=sys.stderr,
         )
     check_config_matches(paths, config, payload)
-    if payload["meta"]["step"] > config.steps:  # type: ignore[operator]
+    if payload["meta"]["step"] > config.steps:
         raise ValueError(
             f"{paths.root} is already at step {payload['meta']['step']}; "
             "--steps must be at least that"
@@ -304,7 +303,7 @@ def restore(paths: RunPaths, config: TrainConfig, world_size: int = 1) -> dict[s
 
 
 def build(
-    config: TrainConfig,
+    config: RunConfig,
     task: TaskSpec,
     dataset: WindowDataset,
     payload: dict[str, Any] | None,
@@ -320,13 +319,13 @@ def build(
     networks = STPNetworks(
         dataset.obs_dim,
         dataset.action_dim,
-        config.horizon,  # type: ignore[arg-type]
-        config.model,  # type: ignore[arg-type]
+        config.horizon,
+        config.model,
         ema_decay=config.ema_decay,
         relative_xy=task.relative_xy,
     )
     if payload is not None:
-        load_weights(networks, payload["networks"], RunPaths(Path(config.run_dir)))  # type: ignore[arg-type]
+        load_weights(networks, payload["networks"], RunPaths(config.run_dir))
     networks.to(ranks.device)
     optimizer = make_optimizer(networks, config)
     step = payload["meta"]["step"] if payload is not None else 0
@@ -338,7 +337,7 @@ def build(
         restore_generator(generator, payload, config.seed, ranks.rank)
     replicas = Replicas.of(networks, ranks.device, ranks.parallel, bf16)
     position_weight = config.objective.position_weight  # filled in by resolve_config
-    weights = state_weights(dataset.obs_dim, position_weight)  # type: ignore[arg-type]
+    weights = state_weights(dataset.obs_dim, position_weight)
     if weights is not None:
         weights = weights.to(ranks.device)
     return TrainingState(networks, optimizer, generator, step, replicas, ranks, weights)
