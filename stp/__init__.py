@@ -1,6 +1,13 @@
 """Shortcut Trajectory Planning (STP) for offline reinforcement learning."""
 
+from __future__ import annotations
+
 import contextlib
+import os
+from typing import TYPE_CHECKING, Any
+
+if TYPE_CHECKING:
+    from stp.planning.policy import STPPolicy
 
 __version__ = "0.1.0"
 
@@ -12,3 +19,11 @@ with contextlib.suppress(ImportError):
     from farama_notifications import notifications as _notifications
 
     _notifications.pop("gymnasium_robotics", None)
+
+
+def load_policy(run_dir: str | os.PathLike[str], **options: Any) -> STPPolicy:
+    """A trained run as a policy: `policy.reset()`, `policy.act(obs)`, `policy.last_plan`
+    (stp.planning.policy.load_policy, whose options it takes)."""
+    from stp.planning.policy import load_policy as load
+
+    return load(run_dir, **options)

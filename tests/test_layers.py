@@ -15,7 +15,7 @@ PACKAGE = Path(__file__).resolve().parents[1] / "stp"
 
 # Bottom to top; a module may import from its own layer or any layer below it.
 LAYERS: list[tuple[str, ...]] = [
-    ("stp", "stp.atomic"),
+    ("stp.atomic", "stp.device", "stp.storage"),
     ("stp.envs",),
     ("stp.tasks",),
     ("stp.data",),
@@ -23,7 +23,7 @@ LAYERS: list[tuple[str, ...]] = [
     ("stp.runs",),
     ("stp.training", "stp.planning"),
     ("stp.evaluation",),
-    ("stp.cli", "stp.__main__"),
+    ("stp", "stp.cli", "stp.__main__"),  # the package's face: stp.load_policy
 ]
 
 
