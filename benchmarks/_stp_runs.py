@@ -14,11 +14,25 @@ from stp.envs.maze import MAZE2D_STARTS
 from stp.evaluation.evaluate import evaluate_run
 from stp.objectives.shortcut import ShortcutObjectiveConfig
 from stp.planning.planner import PlannerConfig
-from stp.runs.config import TrainConfig, resolve_config
+from stp.runs.checkpoint import load_checkpoint
+from stp.runs.config import RunConfig, TrainConfig, resolve_config
 from stp.runs.run_dir import RunPaths, read_config
 from stp.tasks import get_task
 from stp.training.resuming import resumes
 from stp.training.trainer import train
+
+
+def train_or_reuse(config: RunConfig, progress: bool = True, device: str = "cpu") -> Path:
+    """Train `config`'s run, resume it, or reuse it when finished; returns its directory.
+
+    A finished run is returned without taking its lock, so evaluations run side by side;
+    one with other settings in the same directory is refused (`resumes`).
+    """
+    resume = resumes(config)
+    if resume and load_checkpoint(RunPaths(config.run_dir).last)["meta"]["step"] >= config.steps:
+        return config.run_dir
+    train(config, resume=resume, progress=progress, device=device)
+    return config.run_dir
 
 
 def trained(
@@ -48,13 +62,11 @@ def trained(
     )
     timing = run_dir / "train_seconds.json"
     spent = json.loads(timing.read_text())["seconds"] if timing.exists() else 0.0
-    resume = resumes(config)
     generate_if_missing(get_task(task), progress=False)
     tick = time.perf_counter()
-    train(config, resume=resume, device=device)
-    if not resume or not timing.exists():
-        spent += time.perf_counter() - tick
-        timing.write_text(json.dumps({"seconds": spent}) + "\n")
+    train_or_reuse(config, device=device)
+    spent += time.perf_counter() - tick  # a reused run adds about nothing
+    timing.write_text(json.dumps({"seconds": spent}) + "\n")
     return run_dir, spent
 
 

@@ -46,19 +46,15 @@ from typing import Any
 import numpy as np
 from _common import OUT, over_seeds, table
 from _d3rlpy import baseline_dir, evaluate_baseline
-from _stp_runs import evaluated
+from _stp_runs import evaluated, train_or_reuse
 from _sweep import LocalJobs, Needs, RayJobs
 
 from stp.data.generation import generate_if_missing
 from stp.envs.maze import MAZE2D_STARTS
 from stp.evaluation.references import reference_summary
 from stp.planning.planner import PlannerConfig
-from stp.runs.checkpoint import load_checkpoint
-from stp.runs.config import TrainConfig, resolve_config
-from stp.runs.run_dir import RunPaths
+from stp.runs.config import RunConfig, TrainConfig, resolve_config
 from stp.tasks import get_task
-from stp.training.resuming import resumes
-from stp.training.trainer import train
 
 RESULTS = Path(__file__).parent / "results"
 
@@ -106,7 +102,7 @@ def train_config(
     root: Path,
     variant: str = "stp",
     base: TrainConfig | None = None,
-) -> TrainConfig:
+) -> RunConfig:
     """The resolved config of one run, `<root>/<task>[-<name>]-seed<S>` (see TRAININGS).
 
     `base` holds every other setting (the defaults when None; a test's tiny data and sizes).
@@ -140,18 +136,13 @@ def prepared_data(config: TrainConfig) -> Path | None:
 
 
 def trained_run(
-    config: TrainConfig, data_file: Path | None, device: str = "cpu", progress: bool = True
+    config: RunConfig, data_file: Path | None, device: str = "cpu", progress: bool = True
 ) -> Path:
     """Job: train (or resume, or reuse) one run; returns its directory.
 
     `data_file` is the data job's result, passed so that this job waits for it.
     """
-    run_dir = Path(config.run_dir)  # type: ignore[arg-type]
-    resume = resumes(config)
-    if resume and load_checkpoint(RunPaths(run_dir).last)["meta"]["step"] >= config.steps:  # type: ignore[operator]
-        return run_dir  # finished: no lock taken, so evaluations can run side by side
-    train(config, resume=resume, progress=progress, device=device)
-    return run_dir
+    return train_or_reuse(config, progress=progress, device=device)
 
 
 @dataclass(frozen=True)
