@@ -16,6 +16,7 @@ from __future__ import annotations
 import sys
 from collections.abc import Callable, Sequence
 from dataclasses import dataclass
+from pathlib import Path
 from typing import Any
 
 
@@ -62,8 +63,12 @@ class RayJobs:
         if (job, needs) not in self._remote:
             if job.__module__ != "__main__":
                 # The benchmarks folder is no package the workers could import the job
-                # from, so its module travels with the task (as a script's own functions do).
-                self.ray.cloudpickle.register_pickle_by_value(sys.modules[job.__module__])
+                # from, so its modules travel with the task (as a script's own functions
+                # do): the job's and the helpers it calls (_stp_runs, _common, ...).
+                folder = Path(sys.modules[job.__module__].__file__ or "").parent
+                for module in list(sys.modules.values()):
+                    if Path(getattr(module, "__file__", None) or "/").parent == folder:
+                        self.ray.cloudpickle.register_pickle_by_value(module)
             options = {"num_cpus": needs.cpus, "num_gpus": needs.gpus}
             self._remote[(job, needs)] = self.ray.remote(**options)(job)
         return self._remote[(job, needs)].remote(*args)
