@@ -57,6 +57,23 @@ def test_run_refuses_a_run_directory_with_other_settings(tiny_config, capsys):
     assert (run_dir / "checkpoints" / "last.pt").read_bytes() == before
 
 
+def test_how_often_a_run_writes_is_not_what_the_run_is(tiny_config):
+    import dataclasses
+
+    from stp.runs.config import resolve_config
+    from stp.training.resuming import resumes
+    from stp.training.trainer import resume_training, train
+
+    run_dir = train(tiny_config, progress=False)
+    same = dataclasses.replace(resolve_config(tiny_config), checkpoint_every=7, log_every=3)
+    assert resumes(same)
+    assert train(same, resume=True, progress=False) == run_dir  # finished: nothing to do
+    resume_training(run_dir, steps=40, progress=False)  # on to 40 with the new cadence
+    assert (run_dir / "checkpoints" / "step_00000035.pt").is_file()  # every 7 steps now
+    with pytest.raises(FileExistsError, match="other settings \\(lr"):
+        resumes(dataclasses.replace(same, lr=1e-3))
+
+
 def test_train_on_missing_data_names_the_command_and_generates_nothing(tmp_path, capsys):
     with pytest.raises(SystemExit) as exit_info:
         main(["train", "maze2d-medium", "--data.data-dir", str(tmp_path / "data"),

@@ -89,6 +89,11 @@ def _saved(config: TrainConfig, source: Path) -> RunConfig:
     return config
 
 
+# Settings that say where a run lives and how often it writes, not what it learns: two
+# configs that differ only in these describe the same run.
+BOOKKEEPING = ("run_dir", "checkpoint_every", "log_every")
+
+
 def changed_keys(saved: dict, wanted: dict, ignored: tuple[str, ...]) -> list[str]:
     """The top-level config keys (sections) on which two config dicts disagree."""
     return sorted(k for k in wanted if k not in ignored and saved.get(k) != wanted[k])
@@ -161,7 +166,7 @@ def check_config_matches(paths: RunPaths, config: RunConfig, payload: dict) -> N
     with contextlib.suppress(TypeError, KeyError):
         saved = config_to_dict(config_from_dict(saved))
     wanted = config_to_dict(config)
-    changed = changed_keys(saved, wanted, ignored=("run_dir", "steps"))
+    changed = changed_keys(saved, wanted, ignored=("steps", *BOOKKEEPING))
     if changed:
         raise CheckpointError(
             f"{paths.config} disagrees with {paths.last} on {', '.join(changed)}; restore "

@@ -10,7 +10,7 @@ from pathlib import Path
 from stp.atomic import atomic_write
 from stp.runs.checkpoint import CheckpointError, load_checkpoint
 from stp.runs.config import RunConfig, config_to_dict
-from stp.runs.run_dir import RunPaths, changed_keys, read_config
+from stp.runs.run_dir import BOOKKEEPING, RunPaths, changed_keys, read_config
 
 
 def write_config(paths: RunPaths, config: RunConfig) -> None:
@@ -47,7 +47,7 @@ def resumes(config: RunConfig) -> bool:
         return False
     saved = config_to_dict(read_config(paths.root))
     wanted = config_to_dict(config)
-    changed = changed_keys(saved, wanted, ignored=("run_dir",))
+    changed = changed_keys(saved, wanted, ignored=BOOKKEEPING)
     if changed:
         raise FileExistsError(
             f"{paths.root} holds a run with other settings ({', '.join(changed)}); "
