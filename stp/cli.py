@@ -96,13 +96,14 @@ def tasks_command() -> None:
     """Print the task registry: planning settings and D4RL references per task."""
     from stp.tasks import TASKS
 
-    print("| task | env | H | M | K | C | episode | ref min | ref max | data | train steps |")
-    print("| --- | --- | --- | --- | --- | --- | --- | --- | --- | --- | --- |")
+    print("| task | env | H | M | K | C | Psi | episode | ref min | ref max | data | train steps |")
+    print("| --- | --- | --- | --- | --- | --- | --- | --- | --- | --- | --- | --- |")
     for t in TASKS.values():
         data = "generated" if t.collector else (t.minari_id or t.d4rl_name)
+        psi = t.feasibility_mode if t.maze is not None else "-"  # the wall penalty's rule
         print(
             f"| {t.name} | {t.env_id} | {t.horizon} | {t.stride} | {t.sampling_steps} | "
-            f"{t.candidates} | {t.episode_length} | {t.ref_min_score:g} | "
+            f"{t.candidates} | {psi} | {t.episode_length} | {t.ref_min_score:g} | "
             f"{t.ref_max_score:g} | {data} | {t.train_steps} |"
         )
 

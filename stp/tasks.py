@@ -199,6 +199,10 @@ def _antmaze_tasks() -> list[TaskSpec]:
                     train_steps=24_000,
                     position_weight=30.0,
                     environment="d4rl",
+                    # When every candidate touches a wall, the plan clear for the most
+                    # tokens wins: chosen on episode seeds 1000..1019 of medium-play and
+                    # large-play (docs/design.md, "Feasibility penalty Psi").
+                    feasibility_mode="prefix",
                 )
             )
     return tasks

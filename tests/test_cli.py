@@ -21,7 +21,8 @@ def test_help_lists_every_subcommand():
 def test_tasks_prints_the_registry(capsys):
     main(["tasks"])
     out = capsys.readouterr().out
-    assert "| maze2d-large | PointMaze_Large-v3 | 32 | 15 | 3 | 30 | 800 |" in out
+    assert "| maze2d-large | PointMaze_Large-v3 | 32 | 15 | 3 | 30 | any | 800 |" in out
+    assert "| 40 | 25 | 2 | 30 | prefix | 1000 |" in out  # AntMaze's Psi rule
     assert "| 6.7 | 273.99 | generated | 24000 |" in out  # Large trains 24k steps
     assert "antmaze-large-diverse" in out and "relocate-expert" in out
 
