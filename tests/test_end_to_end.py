@@ -128,7 +128,7 @@ def test_antmaze_train_then_evaluate(tmp_path, tiny_config: TrainConfig):
     summary, out = evaluate_run(
         run_dir, PlannerConfig(candidates=2), episodes=1, parallel=1, progress=False
     )
-    assert out.name == "K2-C2-warm-fea5-n1-seed0.json"
+    assert out.name == "K2-C2-warm-fea5prefix-n1-seed0.json"  # AntMaze: Psi's prefix rule
     assert summary.success_rate is not None
     assert summary.score_mean == 100.0 * summary.success_rate
     assert out.with_suffix(".png").is_file()
