@@ -259,7 +259,9 @@ def speed_section() -> list[str]:
         [
             r["measure"],
             r["setting"],
-            f"{r['value']:g} {r['unit']}",
+            f"{r['value']:g} {r['unit']}"
+            if isinstance(r["value"], float)
+            else f"{r['value']} {r['unit']}",
             str(r["threads"]),
             "yes" if r["compile"] else "no",
             r["date"],
