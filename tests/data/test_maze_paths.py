@@ -161,3 +161,47 @@ def test_inverse_dynamics_tuples_and_statistics_come_from_id_episodes() -> None:
         odd = Episodes.from_flat(np.zeros((6, 2)), np.zeros((6, 2)), np.zeros(6),
                                  np.zeros(6, bool), np.zeros(6, bool))  # fmt: skip
         WindowDataset(paths, horizon=3, stride=2, discount=1.0, id_episodes=odd)
+
+
+def test_the_public_loader_cuts_maze2d_data_into_goal_paths(tiny_data_dir) -> None:
+    """Through `load_task_episodes`, as training reads them: every path is a slice of the
+    stream that ends at its pass's closest approach to the goal, no longer than an
+    evaluation episode, in stream order and without overlap."""
+    from stp.data.sources import load_task_episodes
+    from stp.envs.maze import D4RL_GOAL_RADIUS, MAZE_LAYOUTS
+    from stp.tasks import get_task
+
+    task = get_task("maze2d-umaze")
+    read = dict(data_dir=tiny_data_dir, num_transitions=3000)
+    stream_obs = load_task_episodes(task, maze_paths="arrivals", **read).observations
+    paths = load_task_episodes(task, **read)
+    goal = MAZE_LAYOUTS["umaze"].goal_xy
+    distance = np.linalg.norm(stream_obs[:, :2] - goal, axis=1)
+    passes = goal_passes(distance, D4RL_GOAL_RADIUS)
+    assert paths.num_episodes == len(passes) >= 2
+    previous_end = -1
+    for start, length, (first, last) in zip(paths.starts, paths.lengths, passes, strict=True):
+        path = paths.observations[start : start + length]
+        where = int(np.flatnonzero((stream_obs == path[0]).all(axis=1))[0])
+        np.testing.assert_array_equal(stream_obs[where : where + length], path)  # a slice
+        end = where + length - 1
+        assert where > previous_end  # in order, no overlap
+        assert length <= task.episode_length
+        assert end == first + int(np.argmin(distance[first : last + 1]))  # closest approach
+        assert distance[end] <= D4RL_GOAL_RADIUS
+        previous_end = end
+
+
+def test_d4rl_frame_cell_centres_land_on_pointmazes() -> None:
+    """D4RL's maze XML puts wall cell (i, j) at (i + 1, j + 1) and the particle's body at
+    (1.2, 1.2), so qpos (i - 0.2, j - 0.2) is cell (i, j)'s centre."""
+    from stp.data.sources import d4rl_maze_to_pointmaze
+    from stp.envs.maze import MAZE_LAYOUTS
+
+    layout = MAZE_LAYOUTS["large"]
+    cells = layout.free_cells()
+    qpos = cells.astype(np.float32) - 0.2
+    obs = np.concatenate([qpos, np.zeros_like(qpos)], axis=1)
+    mapped, _ = d4rl_maze_to_pointmaze(obs, np.zeros_like(qpos), layout.rows, layout.cols)
+    centres = np.array([layout.cell_center(np.array(c)) for c in cells])
+    np.testing.assert_allclose(mapped[:, :2], centres, atol=1e-5)
