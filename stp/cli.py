@@ -65,6 +65,19 @@ class Runtime:
 
     device: str = "auto"  # auto (CUDA if present, else CPU), cpu, cuda, cuda:N or mps
     bf16: bool = False  # bf16 autocast of the training forward passes; CUDA only, refused elsewhere
+    # torch's CPU threads (default: torch's, one per core). 1 on a machine whose host steals
+    # CPU time: torch's threads then wait on each other (OMP_NUM_THREADS=1 does the same).
+    threads: int | None = None
+
+
+def _use_threads(threads: int | None) -> None:
+    """Set torch's intra-op threads for this command (evaluation JSONs record the count)."""
+    import torch
+
+    if threads is not None:
+        if threads < 1:
+            raise ValueError(f"invalid option: need --threads >= 1, got {threads}")
+        torch.set_num_threads(threads)
 
 
 @dataclass
@@ -153,6 +166,7 @@ def train_command(
     from stp.training.trainer import resume_training, train
 
     device, bf16 = runtime.device, runtime.bf16
+    _use_threads(runtime.threads)
     if resume is not None:
         _after_interrupt(lambda: _resume_hint(resume))
         run_dir = resume_training(resume, config.steps, device=device, bf16=bf16)
@@ -170,11 +184,13 @@ def evaluate_command(
     planner: Annotated[PlannerConfig, tyro.conf.arg(name="")] = PlannerConfig(),  # noqa: B008
     options: Annotated[EvalOptions, tyro.conf.arg(name="")] = EvalOptions(),  # noqa: B008
     device: str = "auto",  # auto (CUDA if present, else CPU), cpu, cuda, cuda:N or mps
+    threads: int | None = None,  # torch's CPU threads (default: torch's); see stp train
 ) -> None:
     """Evaluate a run: D4RL-normalised score (mean ± s.e.), returns, success rate."""
     from stp.training.distributed import refuse_torchrun
 
     refuse_torchrun("evaluate")
+    _use_threads(threads)
     _after_interrupt(lambda: "run the same command again; the evaluation starts over")
     print(f"results: {_evaluate(run_dir, planner, options, device)}")
 
@@ -207,6 +223,7 @@ def run_command(
         )
     )
     check_bf16(runtime.bf16, resolve_device(runtime.device))  # before minutes of data
+    _use_threads(runtime.threads)
     tick = time.perf_counter()
     config = resolve_config(config)
     resume = resumes(config)  # checked before minutes of data generation

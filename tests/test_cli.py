@@ -36,6 +36,8 @@ def test_tasks_prints_the_registry(capsys):
         (["evaluate", "/nonexistent/run", "--device", "tpu"], "unknown --device 'tpu'"),
         (["train", "maze2d-umaze", "--device", "cpu", "--bf16"], "--bf16 is offered on CUDA"),
         (["run", "maze2d-umaze", "--device", "cpu", "--bf16"], "--bf16 is offered on CUDA"),
+        (["evaluate", "/nonexistent/run", "--threads", "0"], "need --threads >= 1"),
+        (["train", "maze2d-umaze", "--threads", "0"], "need --threads >= 1"),
     ],
 )
 def test_bad_input_is_one_line_error(argv, message, capsys):
@@ -44,6 +46,19 @@ def test_bad_input_is_one_line_error(argv, message, capsys):
     assert exit_info.value.code == 2
     err = capsys.readouterr().err.strip()
     assert message in err and len(err.splitlines()) == 1
+
+
+def test_threads_option_sets_torchs_threads():
+    import torch
+
+    from stp.cli import _use_threads
+
+    before = torch.get_num_threads()
+    try:
+        _use_threads(2)
+        assert torch.get_num_threads() == 2
+    finally:
+        torch.set_num_threads(before)
 
 
 def test_run_refuses_a_run_directory_with_other_settings(tiny_config, capsys):

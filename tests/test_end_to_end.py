@@ -26,6 +26,7 @@ def test_train_then_evaluate_is_reproducible(tiny_config: TrainConfig):
     assert saved["protocol"].startswith("d4rl") and saved["sticky_protocol"].startswith("sticky")
     assert saved["sticky_score_mean"] >= saved["score_mean"]  # the lenient protocol
     assert 0.0 <= saved["no_feasible_candidate_share"] <= 1.0
+    assert saved["torch_threads"] == 1  # tests compute on one thread (conftest.py)
     assert out.with_suffix(".png").is_file()
     second, _ = evaluate_run(run_dir, planner, episodes=3, parallel=2, progress=False)
     assert first == second

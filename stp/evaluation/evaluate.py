@@ -106,6 +106,7 @@ def evaluate_run(
         # Share of decisions at which every candidate touched a wall (the critic chose).
         "no_feasible_candidate_share": no_feasible_share(planners),
         "environments_per_call": min(parallel, episodes),
+        "torch_threads": torch.get_num_threads(),  # results are repeatable per thread count
     }
     atomic_write(out, lambda tmp: tmp.write_text(json.dumps(payload, indent=2) + "\n"))
     layout = task_layout(run.task)
