@@ -23,6 +23,7 @@ from tqdm import tqdm
 from stp.atomic import atomic_write
 from stp.data.generate.sac_runs import (
     has_partial,
+    learn_resumably,
     load_partial,
     partial_paths,
     remove_partial,
@@ -105,7 +106,6 @@ def train_ant_policy(
 ) -> AntPolicyRecord:
     """Train (or continue training) the direction-following ant; save policy and record."""
     from stable_baselines3 import SAC
-    from stable_baselines3.common.callbacks import BaseCallback
 
     config = config or AntPolicyConfig()
     policy_path.parent.mkdir(parents=True, exist_ok=True)
@@ -130,11 +130,8 @@ def train_ant_policy(
         )
         record = AntPolicyRecord(seed)
     record.config = asdict(config)
-    start = model.num_timesteps
-    bar = tqdm(total=config.sac_steps, initial=start, desc="SAC ant", disable=not progress)
 
-    def evaluate_and_save() -> None:
-        step = model.num_timesteps
+    def evaluate_and_save(step: int, bar: tqdm) -> None:
         speed = direction_speed(model, config.eval_episodes, seed=10_000 * (seed + 1) + step)
         record.evaluations.append((step, speed))
         record.sac_steps = step
@@ -142,24 +139,10 @@ def train_ant_policy(
         save_partial(model, policy_path)
         write_record(partial_record, record)
 
-    class Checkpoints(BaseCallback):
-        def _on_step(self) -> bool:
-            bar.update(1)
-            return True
-
-        def _on_rollout_end(self) -> None:
-            # Here (not in _on_step) the step's transition is already in the buffer.
-            step = self.num_timesteps
-            if step % config.checkpoint_every == 0 and step < config.sac_steps:
-                evaluate_and_save()
-
-    if start < config.sac_steps:
-        model.learn(
-            total_timesteps=config.sac_steps - start,
-            callback=Checkpoints(),
-            reset_num_timesteps=start == 0,
-        )
-    bar.close()
+    learn_resumably(
+        model, config.sac_steps, config.checkpoint_every, evaluate_and_save,
+        desc="SAC ant", progress=progress,
+    )  # fmt: skip
     env.close()
     speed = direction_speed(model, config.eval_episodes, seed=10_000 * (seed + 1))
     record.evaluations.append((model.num_timesteps, speed))

@@ -29,6 +29,7 @@ from stp.atomic import atomic_write
 from stp.data.d4rl import write_d4rl
 from stp.data.generate.sac_runs import (
     has_partial,
+    learn_resumably,
     load_partial,
     partial_paths,
     remove_partial,
@@ -145,7 +146,6 @@ def train_behaviour_policy(
     beside the policy (`*.partial.*`); a run that was killed continues from there.
     """
     from stable_baselines3 import SAC
-    from stable_baselines3.common.callbacks import BaseCallback
 
     config = config or BehaviourConfig()
     env = task.make_env()
@@ -168,49 +168,34 @@ def train_behaviour_policy(
             verbose=0,
         )
         record = BehaviourRecord(task.env_id, seed, 0, float("nan"), False, config=asdict(config))
-    start = model.num_timesteps
-    bar = tqdm(
-        total=config.max_sac_steps, initial=start, desc=f"SAC {task.env_id}", disable=not progress
-    )
 
-    def checkpoint() -> None:
+    def checkpoint(step: int, bar: tqdm) -> None:
         save_partial(model, policy_path)
         write_record(partial_record, record, indent=None)
 
-    class StopAtTarget(BaseCallback):
-        def _on_step(self) -> bool:
-            bar.update(1)
-            step = self.num_timesteps
-            if step % config.eval_every != 0 and step < config.max_sac_steps:
-                return True
-            score = evaluate_policy_score(
-                self.model,
-                task,
-                config.eval_episodes,
-                seed=10_000 * (seed + 1) + step,
-                deterministic=config.eval_deterministic,
-            )
-            record.evaluations.append((step, score))
-            record.sac_steps, record.stop_score = step, score
-            bar.set_postfix(score=f"{score:.1f}")
-            if score >= config.target_score:
-                record.reached_target = True
-                return False
+    def stop_at_target(step: int, bar: tqdm) -> bool:
+        if step % config.eval_every != 0 and step < config.max_sac_steps:
             return True
-
-        def _on_rollout_end(self) -> None:
-            # Here (not in _on_step) the step's transition is already in the buffer.
-            step = self.num_timesteps
-            if step % config.checkpoint_every == 0 and step < config.max_sac_steps:
-                checkpoint()
-
-    if start < config.max_sac_steps and not record.reached_target:
-        model.learn(
-            total_timesteps=config.max_sac_steps - start,
-            callback=StopAtTarget(),
-            reset_num_timesteps=start == 0,
+        score = evaluate_policy_score(
+            model,
+            task,
+            config.eval_episodes,
+            seed=10_000 * (seed + 1) + step,
+            deterministic=config.eval_deterministic,
         )
-    bar.close()
+        record.evaluations.append((step, score))
+        record.sac_steps, record.stop_score = step, score
+        bar.set_postfix(score=f"{score:.1f}")
+        if score >= config.target_score:
+            record.reached_target = True
+            return False
+        return True
+
+    if not record.reached_target:
+        learn_resumably(
+            model, config.max_sac_steps, config.checkpoint_every, checkpoint, stop_at_target,
+            desc=f"SAC {task.env_id}", progress=progress,
+        )  # fmt: skip
     env.close()
     if not record.evaluations:  # max_sac_steps smaller than one evaluation period
         record.sac_steps = model.num_timesteps

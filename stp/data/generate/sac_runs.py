@@ -1,19 +1,22 @@
 """Resumable Stable-Baselines3 SAC runs: where an unfinished run keeps itself, and how it
 continues.
 
-Both SAC-trained policies (locomotion's behaviour policies, AntMaze's ant) save their
-model, replay buffer and record beside the final policy every few thousand steps
-(`*.partial.*`), atomically; a run that was killed continues from there.
+Both SAC-trained policies (locomotion's behaviour policies, AntMaze's ant) train through
+`learn_resumably`, which saves their model, replay buffer and record beside the final
+policy every few thousand steps (`*.partial.*`), atomically; a run that was killed
+continues from there.
 """
 
 from __future__ import annotations
 
 import json
+from collections.abc import Callable
 from dataclasses import asdict
 from pathlib import Path
 from typing import TYPE_CHECKING, Any
 
 import gymnasium as gym
+from tqdm import tqdm
 
 from stp.atomic import atomic_write
 
@@ -66,3 +69,41 @@ def write_record(path: Path, record: Any, indent: int | None = 2) -> None:
     """A policy's record dataclass as JSON, written atomically (a kill leaves the old one)."""
     text = json.dumps(asdict(record), indent=indent)
     atomic_write(path, lambda tmp: tmp.write_text(text))
+
+
+def learn_resumably(
+    model: SAC,
+    total_steps: int,
+    checkpoint_every: int,
+    checkpoint: Callable[[int, tqdm], None],
+    on_step: Callable[[int, tqdm], bool] | None = None,
+    desc: str = "SAC",
+    progress: bool = True,
+) -> None:
+    """`model.learn` from the step it stopped at (a resumed run) to `total_steps`.
+
+    `checkpoint(step, bar)` runs every `checkpoint_every` steps before the end, where the
+    step's transition is already in the replay buffer; it saves the partial run (see
+    `save_partial`). `on_step(step, bar)` runs after every step; False stops training.
+    """
+    from stable_baselines3.common.callbacks import BaseCallback
+
+    start = model.num_timesteps
+    bar = tqdm(total=total_steps, initial=start, desc=desc, disable=not progress)
+
+    class Hooks(BaseCallback):
+        def _on_step(self) -> bool:
+            bar.update(1)
+            return True if on_step is None else on_step(self.num_timesteps, bar)
+
+        def _on_rollout_end(self) -> None:
+            # Here (not in _on_step) the step's transition is already in the buffer.
+            step = self.num_timesteps
+            if step % checkpoint_every == 0 and step < total_steps:
+                checkpoint(step, bar)
+
+    if start < total_steps:
+        model.learn(
+            total_timesteps=total_steps - start, callback=Hooks(), reset_num_timesteps=start == 0
+        )
+    bar.close()
