@@ -107,6 +107,14 @@ def best_baseline(records: Iterable[dict], task: str, like: dict) -> dict | None
     return max(same or rows, key=lambda r: r["score_mean"], default=None)
 
 
+def baseline_text(base: dict | None, ours: dict) -> str:
+    """The baseline's name and score, with its conditions where they are not ours."""
+    if base is None:
+        return "-"
+    text = f"{base['variant'].upper()} {score(base)}"
+    return text if condition(base) == condition(ours) else f"{text} ({condition(base)})"
+
+
 def command(record: dict, domain: str) -> str:
     if "command" in record:
         return record["command"]
@@ -158,12 +166,7 @@ def score_table() -> list[str]:
             sticky = headline(records, task, "sticky") if domain == "maze2d" else None
             if sticky is not None and condition(sticky) != condition(ours):
                 sticky = None
-            base = best_baseline(records, task, ours)
-            base_text = "-"
-            if base is not None:
-                base_text = f"{base['variant'].upper()} {score(base)}"
-                if condition(base) != condition(ours):
-                    base_text += f" ({condition(base)})"
+            base_text = baseline_text(best_baseline(records, task, ours), ours)
             rows.append(
                 [
                     task,
@@ -216,7 +219,7 @@ def domain_section(domain: str) -> list[str]:
                     steps(ours),
                     condition(ours) or "-",
                     score(paper[task]) if task in paper else "-",
-                    f"{base['variant'].upper()} {score(base)}" if base else "-",
+                    baseline_text(base, ours),
                     ours["date"],
                 ]
             )
