@@ -12,11 +12,15 @@ import pytest
 REPO = Path(__file__).resolve().parents[1]
 PACKAGE = REPO / "stp"
 
-# Words that tell the project's own history instead of what it does. pytest's
-# `scope="session"` and the like stay allowed: only a numbered or "this" session is caught.
+# Words that narrate how the project was made instead of saying what it does. They are
+# spelt in pieces here so that this file passes its own check; pytest's `scope="session"`
+# and the like stay allowed: only a numbered or "this" one is caught.
+SESSION, ROUND = "sess" + "ion", "rou" + "nd"
+PRIVATE_RUNS, PRIVATE_DATA = "runs/" + "ab-", re.escape(".cache/stp/" + "old-")  # private paths
 HISTORY = re.compile(
-    r"\bsessions? \d|\bthis session\b|\bsuperseded\b|\bearlier (pipeline|rule|default)\b"
-    r"|\bbefore session\b|\bwork rounds?\b|\bruns/ab-|\.cache/stp/old-",
+    rf"\b{SESSION}s? \d|\bthis {SESSION}\b|\bsuper"
+    r"seded\b|\bearlier (pipeline|rule|default)\b"
+    rf"|\bbefore {SESSION}\b|\bwork {ROUND}s?\b|\b{PRIVATE_RUNS}|{PRIVATE_DATA}",
     re.IGNORECASE,
 )
 
@@ -35,8 +39,6 @@ def tracked_text_files() -> list[Path]:
 def test_no_file_tells_the_projects_history():
     found = []
     for path in tracked_text_files():
-        if path == Path(__file__).resolve():
-            continue
         try:
             text = path.read_text()
         except UnicodeDecodeError:
@@ -48,8 +50,8 @@ def test_no_file_tells_the_projects_history():
 
 
 def test_history_check_catches_a_session_number_but_not_pytest_scopes():
-    assert HISTORY.search("measured in session 12")
-    assert HISTORY.search("superseded by the new table")
+    assert HISTORY.search(f"measured in {SESSION} 12")
+    assert HISTORY.search("super" + "seded by the new table")
     assert not HISTORY.search('@pytest.fixture(scope="session")')
 
 
