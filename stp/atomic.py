@@ -63,6 +63,10 @@ def atomic_write(path: Path | str, write: Callable[[Path], object], suffix: str 
         with open(tmp, "rb") as f:
             os.fsync(f.fileno())
         os.replace(tmp, path)
+    except OSError as error:  # named by its target: the temporary name means nothing to a user
+        if error.filename is None or Path(error.filename) not in (tmp, path):
+            raise
+        raise OSError(error.errno, error.strerror, str(path)) from error
     finally:
         tmp.unlink(missing_ok=True)
     return path

@@ -17,7 +17,7 @@ import tyro
 from stp.data.generate.locomotion import BehaviourConfig
 from stp.planning.planner import PlannerConfig
 from stp.runs.config import TrainConfig
-from stp.storage import describe_os_error
+from stp.storage import check_writable, describe_os_error
 
 
 @dataclass
@@ -227,6 +227,7 @@ def run_command(
     tick = time.perf_counter()
     config = resolve_config(config)
     resume = resumes(config)  # checked before minutes of data generation
+    check_writable(config.run_dir, what="the run")  # so is the run's folder
     data = config.data
     if data.source == "generated" and data.path is None and data.minari_id is None:
         generate_if_missing(get_task(config.task), data.num_transitions, data.seed, data.data_dir)

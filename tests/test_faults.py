@@ -175,6 +175,108 @@ def test_a_run_on_a_read_only_mount(tiny_config: TrainConfig, tmp_path: Path, mo
     assert "please report it" not in out.stderr
 
 
+def test_training_on_a_disk_too_small_for_a_checkpoint_is_refused_before_the_steps(
+    tiny_data_dir: Path, tmp_path: Path, mounts
+):
+    disk = tmp_path / "disk"
+    disk.mkdir()
+    run = disk / "run"
+    # 4 MB cannot take one checkpoint of the cpu preset (6.4 MB) and its temporary file;
+    # 100k steps would run for many minutes.
+    tick = time.perf_counter()
+    out = mounts(
+        f"mount -t tmpfs -o size=4m tmpfs {disk} && "
+        f"{_stp(*_train_argv(tiny_data_dir, run, 100_000))}; echo rc=$?; "
+        f"find {run} -type f | sort"
+    )
+    assert time.perf_counter() - tick < 120
+    lines = out.stdout.splitlines()
+    assert "rc=2" in lines, out.stdout + out.stderr
+    line = _last_line(out.stderr)
+    assert line.startswith("stp: error: ") and str(run / "checkpoints") in line
+    assert "checkpoints need about" in line and "free disk space" in line
+    assert lines[lines.index("rc=2") + 1 :] == [str(run / "run.lock")]  # no log, no .tmp
+
+
+def test_evaluation_on_a_full_disk_is_refused_before_the_rollouts(
+    tiny_config: TrainConfig, tmp_path: Path, mounts
+):
+    run_dir = train(tiny_config, progress=False)
+    disk = tmp_path / "disk"
+    disk.mkdir()
+    copy = disk / "run"
+    out = mounts(
+        f"mount -t tmpfs -o size=2m tmpfs {disk} && cp -r {run_dir} {copy} && "
+        f"(dd if=/dev/zero of={disk / 'filler'} bs=4k 2> /dev/null; true) && "
+        f"{_stp('evaluate', copy, '--episodes', 2000, '--parallel', 2)}; echo rc=$?; "
+        f"ls -A {copy / 'eval'}"
+    )
+    assert out.stdout.strip().endswith("rc=2"), out.stdout + out.stderr  # eval/ left empty
+    line = _last_line(out.stderr)
+    assert line.startswith("stp: error: ") and str(copy / "eval") in line
+    assert "free disk space" in line
+    assert "evaluate" not in out.stderr.split("stp: error:")[0]  # no progress bar started
+
+
+def test_stp_run_on_an_unwritable_folder_fails_before_generating_data(tmp_path: Path, mounts):
+    folder, data = tmp_path / "ro", tmp_path / "data"
+    folder.mkdir()
+    data.mkdir()
+    tick = time.perf_counter()
+    out = mounts(
+        f"mount --bind {folder} {folder} && mount -o remount,bind,ro {folder} && "
+        f"{_stp('run', 'maze2d-umaze', '--run-dir', folder / 'run', '--data.data-dir', data)}; "
+        f"echo rc=$?; "
+        f"{_stp('run', 'maze2d-umaze', '--run-dir', data / 'run', '--data.data-dir', folder)}; "
+        f"echo rc=$?; ls -A {data}"
+    )
+    assert time.perf_counter() - tick < 120  # 1M transitions would take minutes
+    lines = out.stdout.splitlines()
+    assert lines.count("rc=2") == 2, out.stdout + out.stderr
+    assert lines[-1] == "run"  # the second run's folder: no dataset was written anywhere
+    errors = [x for x in out.stderr.splitlines() if x.startswith("stp: error: ")]
+    assert len(errors) == 2 and all("read-only" in x.lower() for x in errors), out.stderr
+    assert str(folder / "run") in errors[0] and str(folder) in errors[1]
+
+
+def test_a_folder_where_log_csv_should_be(tiny_data_dir: Path, tmp_path: Path, capsys):
+    run = tmp_path / "run"
+    (run / "log.csv").mkdir(parents=True)
+    err = one_line_error(list(map(str, _train_argv(tiny_data_dir, run, 5))), capsys)
+    assert err.startswith(f"stp: error: {run / 'log.csv'}: Is a directory; a folder stands")
+    assert not [p for p in run.rglob("*") if ".tmp" in p.name]
+
+
+def _without_permission_bypass() -> list[str]:
+    """A command prefix under which file permissions hold, for root too (no DAC override)."""
+    if os.geteuid() != 0:
+        return []
+    if shutil.which("setpriv") is None:
+        pytest.skip("needs setpriv to drop root's permission-bypass capabilities")
+    return ["setpriv", "--bounding-set=-dac_override,-dac_read_search"]
+
+
+def test_an_unreadable_config_json_is_one_line(tiny_config: TrainConfig):
+    run_dir = train(tiny_config, progress=False)
+    config = RunPaths(run_dir).config
+    config.chmod(0)
+    try:
+        for argv in (["evaluate", run_dir, "--episodes", 2], ["train", "--resume", run_dir]):
+            out = subprocess.run(
+                [*_without_permission_bypass(), *STP, *map(str, argv)],
+                capture_output=True,
+                text=True,
+                timeout=120,
+                env={**os.environ, "OMP_NUM_THREADS": "1"},
+            )
+            assert out.returncode == 2, out.stderr
+            line = _last_line(out.stderr)
+            assert line.startswith(f"stp: error: {config}: Permission denied"), out.stderr
+            assert "fix its permissions" in line and "Traceback" not in out.stderr
+    finally:
+        config.chmod(0o644)
+
+
 # --- lost and corrupt checkpoints ---------------------------------------------------------
 
 
@@ -351,3 +453,12 @@ def test_a_corrupt_hdf5_file_is_one_line_naming_it(tmp_path: Path):
 def test_commands_start_without_third_party_notices():
     out = subprocess.run([*STP, "tasks"], capture_output=True, text=True, timeout=120)
     assert out.returncode == 0 and out.stderr == "", out.stderr
+
+
+def test_the_checkpoint_size_estimate_is_not_below_the_file(tiny_config: TrainConfig):
+    from stp.runs.checkpoint import checkpoint_bytes
+
+    run_dir = train(tiny_config, progress=False)
+    actual = RunPaths(run_dir).last.stat().st_size
+    estimate = checkpoint_bytes(load_run(run_dir).networks)
+    assert actual <= estimate <= 2 * actual, (actual, estimate)

@@ -136,7 +136,8 @@ def _as_rows(node: h5py.Dataset | h5py.Group, name: str, where: str) -> np.ndarr
         )
     if array.ndim == 0:
         raise DatasetError(f"{where}: '{name}' is a scalar, not one row per step")
-    return array.reshape(len(array), -1).astype(np.float32)
+    width = int(np.prod(array.shape[1:]))  # explicit: an episode with no steps has 0 rows
+    return array.reshape(len(array), width).astype(np.float32)
 
 
 def _read_episode(

@@ -55,7 +55,7 @@ def evaluate_run(
     run = load_run(Path(run_dir), device)
     out_dir = Path(run_dir) / "eval"
     # Fail before minutes of rollouts, not after, when results cannot be written.
-    check_writable(out_dir, what="evaluation results")
+    check_writable(out_dir, results_bytes(episodes, plot), what="evaluation results")
     probe = run.task.make_env()
     env_dim = probe.observation_space.shape[0]
     probe.close()
@@ -119,6 +119,12 @@ def evaluate_run(
             out.with_suffix(".png"),
         )
     return summary, out
+
+
+def results_bytes(episodes: int, plot: bool) -> int:
+    """A generous size of what an evaluation writes: its JSON (a return per episode) and
+    its picture (measured at 130-135 KB for a 50-episode maze picture)."""
+    return 4096 + 32 * episodes + (400_000 if plot else 0)
 
 
 def no_feasible_share(planners: list[STPPlanner]) -> float | None:

@@ -126,6 +126,17 @@ def checkpoint_payload(
     }
 
 
+def checkpoint_bytes(networks: STPNetworks) -> int:
+    """About the size of one checkpoint of `networks`: their tensors (EMA copy included),
+    AdamW's two moments per trainable parameter, and a margin for the file's own records
+    (about 1 KB per tensor) and the rest."""
+    weights = networks.state_dict()
+    tensors = sum(t.numel() * t.element_size() + 1024 for t in weights.values())
+    trained = [p for p in networks.parameters() if p.requires_grad]
+    moments = sum(2 * p.numel() * p.element_size() for p in trained)
+    return tensors + 3 * 1024 * len(trained) + moments + 2**16
+
+
 def check_compatible(
     path: Path,
     payload: dict[str, Any],

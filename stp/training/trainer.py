@@ -40,6 +40,7 @@ from stp.objectives.shortcut import shortcut_loss, shortcut_targets, state_weigh
 from stp.runs.checkpoint import (
     CheckpointError,
     check_compatible,
+    checkpoint_bytes,
     checkpoint_payload,
     run_meta,
     save_checkpoint,
@@ -52,6 +53,7 @@ from stp.runs.config import (
     run_task,
 )
 from stp.runs.run_dir import RunPaths, check_config_matches, load_weights
+from stp.storage import check_writable
 from stp.tasks import TaskSpec
 from stp.training.distributed import Ranks, process_group, rank_seed
 from stp.training.logs import SilentLog, TrainingLog
@@ -149,6 +151,10 @@ def _train(
     # 2. Build: networks, optimiser and the generator, restored when resuming.
     state = build(config, task, dataset, payload, ranks, bf16)
     if ranks.writes:
+        # Before minutes of steps: room for last.pt and the temporary file that replaces
+        # it (a periodic checkpoint that finds the disk full later stops the run there,
+        # with last.pt intact).
+        check_writable(paths.last.parent, 2 * checkpoint_bytes(state.networks), "checkpoints")
         write_config(paths, config)
     meta = run_meta(task, config, dataset, fingerprint, ranks.world_size, ranks.device.type)
 

@@ -293,3 +293,34 @@ def test_nan_observation(root, tmp_path):
         f["episode_1/observations"][2, 0] = np.nan
     with pytest.raises(DatasetError, match=r"episode_1.*NaN"):
         load_minari(PENDULUM_ID, new_root)
+
+
+def _empty_episode(f: h5py.File, name: str, like: str) -> None:
+    """An episode group with no steps: the reset observation alone, zero-length arrays."""
+    group = f.create_group(name)
+    source = f[like]
+    for key in ("actions", "rewards", "terminations", "truncations"):
+        shape = source[key].shape[1:]
+        group.create_dataset(key, shape=(0, *shape), dtype=source[key].dtype)
+    group.create_dataset("observations", data=source["observations"][:1])
+
+
+def test_empty_episodes_are_skipped(root, tmp_path):
+    new_root, path = _copy(root, PENDULUM_ID, tmp_path)
+    before = load_minari(PENDULUM_ID, new_root)
+    with h5py.File(path, "a") as f:
+        _empty_episode(f, "episode_5000", like="episode_0")
+    after = load_minari(PENDULUM_ID, new_root)
+    assert after.lengths.tolist() == before.lengths.tolist()
+    np.testing.assert_array_equal(after.observations, before.observations)
+
+
+def test_a_dataset_of_empty_episodes_is_refused(root, tmp_path):
+    new_root, path = _copy(root, PENDULUM_ID, tmp_path)
+    with h5py.File(path, "a") as f:
+        _empty_episode(f, "episode_5000", like="episode_0")
+        for i in range(len(PENDULUM_LENGTHS)):
+            del f[f"episode_{i}"]
+    with pytest.raises(DatasetError, match="every episode is empty") as error:
+        load_minari(PENDULUM_ID, new_root)
+    assert "\n" not in str(error.value)
