@@ -123,9 +123,9 @@ def tasks_command() -> None:
 
 def data_command(command: tyro.conf.OmitArgPrefixes[DataCommand]) -> None:
     """Generate datasets or measure reference returns."""
-    from stp.tasks import get_task
+    from stp.data.minari_tasks import task_named
 
-    task = get_task(command.task)
+    task = task_named(command.task)
     _after_interrupt(lambda: "run the same command again; it starts over")
     if isinstance(command, Generate):
         from stp.data.generation import generate_dataset

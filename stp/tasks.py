@@ -31,8 +31,10 @@ class TaskSpec:
     sampling_steps: int  # K: shortcut steps per plan (d = 1/K)
     candidates: int  # C: candidate plans scored per planning step
     episode_length: int  # evaluation episode length in environment steps
-    ref_min_score: float  # D4RL reference return of a random policy
-    ref_max_score: float  # D4RL reference return of an expert
+    # D4RL reference returns of a random policy and of an expert (None: a user's dataset
+    # without them, scored by its raw return)
+    ref_min_score: float | None
+    ref_max_score: float | None
     d4rl_name: str  # D4RL dataset name (file <name>.hdf5 under ~/.d4rl/datasets)
     minari_id: str | None  # Minari dataset id, when Minari hosts this dataset
     # how `stp data generate` collects its data: "waypoints" (maze2d), "sac" (locomotion),
@@ -57,9 +59,20 @@ class TaskSpec:
     # AntMaze only: "d4rl" (D4RL's ant and maze, where D4RL's files and ours were
     # recorded) or "gymnasium-robotics" (where Minari's were); a run records which.
     environment: str | None = None
+    # Minari datasets as tasks (`minari:<id>`): the recording environment's EnvSpec JSON
+    # and the packages Minari says it needs
+    env_spec: str | None = None
+    requirements: tuple[str, ...] = ()
+
+    @property
+    def normalized(self) -> bool:
+        """Whether scores are D4RL-normalised (else they are raw returns)."""
+        return self.ref_min_score is not None and self.ref_max_score is not None
 
     def normalize_score(self, episode_return: float) -> float:
-        """D4RL normalised score (x100)."""
+        """D4RL normalised score (x100); the return itself without reference returns."""
+        if self.ref_min_score is None or self.ref_max_score is None:
+            return float(episode_return)
         span = self.ref_max_score - self.ref_min_score
         return 100.0 * (episode_return - self.ref_min_score) / span
 
@@ -111,7 +124,17 @@ def _make_gym(spec: TaskSpec) -> gym.Env:
     return gym.make(spec.env_id, max_episode_steps=spec.episode_length, **spec.env_kwargs)
 
 
+def _make_recorded(spec: TaskSpec) -> gym.Env:
+    from stp.envs.recorded import make_recorded_env
+
+    assert spec.env_spec is not None and spec.minari_id is not None
+    return make_recorded_env(
+        spec.env_spec, spec.episode_length, spec.minari_id, list(spec.requirements)
+    )
+
+
 _ENV_FACTORIES: dict[str, Callable[[TaskSpec], gym.Env]] = {
+    "minari": _make_recorded,
     "maze2d": _make_maze2d,
     "antmaze": _make_antmaze,
     "locomotion": _make_gym,
@@ -332,4 +355,7 @@ def get_task(name: str) -> TaskSpec:
         return TASKS[name]
     except KeyError:
         known = ", ".join(TASKS)
-        raise ValueError(f"unknown task {name!r}; known tasks: {known}") from None
+        raise ValueError(
+            f"unknown task {name!r}; known tasks: {known}, or minari:<dataset-id> for a "
+            "local Minari dataset"
+        ) from None

@@ -106,6 +106,11 @@ def generate_dataset(
         raise DatasetError(
             f"--num-transitions must be a positive number of transitions, got {num_transitions}"
         )
+    if task.domain == "minari":
+        raise DatasetError(
+            f"{task.name} trains on its own Minari dataset, so there is nothing to "
+            f"generate; run `stp train {task.name}`"
+        )
     if task.collector not in ("sac", "ant-waypoints", "waypoints") or (
         task.collector == "waypoints" and task.maze is None
     ):

@@ -22,12 +22,11 @@ import h5py
 import numpy as np
 
 from stp.data.episodes import DatasetError, Episodes
+from stp.envs.recorded import AGENT_STATE_KEY, natural_key
 
 MAIN_FILE = "main_data.hdf5"
 METADATA_FILE = "metadata.json"
 EPISODE_KEYS = ("observations", "actions", "rewards", "terminations", "truncations")
-# The agent's own state in a goal-conditioned (gymnasium-robotics) dict observation.
-AGENT_STATE_KEY = "observation"
 ACHIEVED_KEY = "achieved_goal"
 
 _EPISODE_NAME = re.compile(r"episode_(\d+)")
@@ -100,18 +99,13 @@ def load_minari_metadata(dataset_id: str, root: Path | str | None = None) -> dic
     return metadata
 
 
-def _natural_key(name: str) -> tuple:
-    """Sort `_index_2` before `_index_10`."""
-    return tuple(int(tok) if tok.isdigit() else tok for tok in re.split(r"(\d+)", name))
-
-
 def _as_rows(node: h5py.Dataset | h5py.Group, name: str, where: str) -> np.ndarray:
     """A (possibly nested) dataset or group as a 2-D float array (rows, features).
 
     Groups are flattened by concatenating their members in sorted key order.
     """
     if isinstance(node, h5py.Group):
-        keys = sorted(node.keys(), key=_natural_key)
+        keys = sorted(node.keys(), key=natural_key)
         if not keys:
             raise DatasetError(
                 f"{where}: '{name}' is an empty group; re-create the dataset with Minari"

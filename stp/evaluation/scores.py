@@ -24,7 +24,9 @@ STICKY_PROTOCOL = "sticky: every step from the first arrival counts as rewarded 
 class ScoreSummary:
     task: str
     episodes: int
-    score_mean: float  # D4RL-normalised score (x100) of the plain sum, mean over episodes
+    # D4RL-normalised score (x100) of the plain sum, mean over episodes (the raw return
+    # where the task has no reference returns: `normalized` False)
+    score_mean: float
     score_sem: float  # its standard error (sample std / sqrt(n))
     return_mean: float  # raw sum of rewards, mean over episodes
     return_sem: float
@@ -34,6 +36,7 @@ class ScoreSummary:
     # Mazes: the "after first arrival" score (STICKY_PROTOCOL), normalised the same way.
     sticky_score_mean: float | None = None
     sticky_score_sem: float | None = None
+    normalized: bool = True  # False: a dataset without reference returns, scored raw
 
     def to_dict(self) -> dict:
         return asdict(self)
@@ -66,6 +69,7 @@ def summarize(task: TaskSpec, rewards: np.ndarray, successes: np.ndarray) -> Sco
         return_mean=float(returns.mean()),
         return_sem=standard_error(returns),
         success_rate=float(np.mean(successes)) if task.reports_success else None,
+        normalized=task.normalized,
     )
     if has_sticky_protocol(task):
         sticky = np.array([task.normalize_score(r) for r in sticky_returns(rewards)])
@@ -85,7 +89,9 @@ def format_table(rows: list[tuple[str, ScoreSummary]]) -> str:
     ]
     for label, s in rows:
         success = "n/a" if s.success_rate is None else f"{100 * s.success_rate:.0f}%"
-        line = f"| {label} | {s.task} | {s.episodes} | {s.score_mean:.1f} ± {s.score_sem:.1f} |"
+        raw = "" if s.normalized else " (raw return: no reference returns)"
+        score = f"{s.score_mean:.1f} ± {s.score_sem:.1f}{raw}"
+        line = f"| {label} | {s.task} | {s.episodes} | {score} |"
         if sticky:
             line += (
                 " n/a |"

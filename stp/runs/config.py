@@ -11,10 +11,11 @@ from typing import Literal
 
 import tyro
 
+from stp.data.minari_tasks import task_named
 from stp.data.sources import recorded_environment
 from stp.models.config import ModelConfig, model_preset
 from stp.objectives.shortcut import ShortcutObjectiveConfig
-from stp.tasks import TaskSpec, get_task
+from stp.tasks import TaskSpec
 
 
 @dataclass
@@ -38,7 +39,8 @@ class DataConfig:
 
 @dataclass
 class TrainConfig:
-    task: tyro.conf.Positional[str] = "maze2d-umaze"  # task name from `stp tasks`
+    # task name from `stp tasks`, or minari:<dataset-id> for a local Minari dataset
+    task: tyro.conf.Positional[str] = "maze2d-umaze"
     preset: Literal["cpu", "paper"] = "cpu"  # network sizes, see PRESETS
     steps: int | None = None  # gradient steps; default: the task's train_steps
     batch_size: int = 64  # windows per step and process (torchrun: world size x this in all)
@@ -141,7 +143,7 @@ def resolve_config(config: TrainConfig) -> RunConfig:
 
     The only place these defaults are resolved; everything downstream reads the result.
     """
-    task = get_task(config.task)
+    task = task_named(config.task)
     weight = config.objective.position_weight
     if weight is not None and weight != 1.0 and not task.relative_xy:
         raise ValueError(
@@ -154,12 +156,15 @@ def resolve_config(config: TrainConfig) -> RunConfig:
     if task.domain == "maze2d" and config.data.maze_paths == "arrivals":
         discount, reward_shift = 0.99, 0.0  # the sparse-reward target of those episodes
     data = config.data
+    if task.domain == "minari" and data.path is None and data.minari_id is None:
+        data = dataclasses.replace(data, source="minari")  # the task is its dataset
     environment = recorded_environment(task, data.source, data.path, data.minari_id)
     given = {f.name: getattr(config, f.name) for f in dataclasses.fields(TrainConfig)}
     return RunConfig(
         **{
             **given,
             "environment": environment,
+            "data": data,
             "steps": config.steps if config.steps is not None else task.train_steps,
             "horizon": task.horizon if config.horizon is None else config.horizon,
             "stride": task.stride if config.stride is None else config.stride,
@@ -175,7 +180,7 @@ def resolve_config(config: TrainConfig) -> RunConfig:
 
 def run_task(config: TrainConfig) -> TaskSpec:
     """The task as a (resolved) run uses it: AntMaze in the environment its data come from."""
-    task = get_task(config.task)
+    task = task_named(config.task)
     if task.domain == "antmaze":
         task = dataclasses.replace(task, environment=config.environment)
     return task

@@ -324,3 +324,20 @@ def test_a_dataset_of_empty_episodes_is_refused(root, tmp_path):
     with pytest.raises(DatasetError, match="every episode is empty") as error:
         load_minari(PENDULUM_ID, new_root)
     assert "\n" not in str(error.value)
+
+
+def test_a_goal_conditioned_dataset_as_a_task_plans_over_the_agent_state(root):
+    from stp.data.minari_tasks import minari_task
+
+    task = minari_task(MAZE_ID, root)
+    assert task.env_id == "PointMaze_UMaze-v3" and task.episode_length == 100
+    assert (task.ref_min_score, task.ref_max_score) == (-1.5, 2.5)
+    env = task.make_env()
+    observation, _ = env.reset(seed=0)
+    episodes = load_minari(MAZE_ID, root)
+    assert observation.shape == env.observation_space.shape == (episodes.obs_dim,)
+    # the same four numbers the loader keeps of a recorded step: the agent's x, y, vx, vy
+    first = _minari_episodes(root, MAZE_ID)[0].observations["observation"][0]
+    env.reset(seed=0)
+    np.testing.assert_array_equal(env.reset(seed=0)[0], first.astype(np.float32))
+    env.close()

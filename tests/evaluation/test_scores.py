@@ -124,6 +124,7 @@ def test_to_dict_round_trips() -> None:
             "success_rate": rate,
             "sticky_score_mean": None,
             "sticky_score_sem": None,
+            "normalized": True,
         }
         assert ScoreSummary(**as_dict) == summary
 
