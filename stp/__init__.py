@@ -21,6 +21,14 @@ with contextlib.suppress(ImportError):
     _notifications.pop("gymnasium_robotics", None)
 
 
+# Videos render with MuJoCo, which picks its OpenGL backend once, when gymnasium first
+# imports it: EGL (headless) unless the user chose one or has a display.
+if "MUJOCO_GL" not in os.environ and not (
+    os.environ.get("DISPLAY") or os.environ.get("WAYLAND_DISPLAY")
+):
+    os.environ["MUJOCO_GL"] = "egl"
+
+
 def load_policy(run_dir: str | os.PathLike[str], **options: Any) -> STPPolicy:
     """A trained run as a policy: `policy.reset()`, `policy.act(obs)`, `policy.last_plan`
     (stp.planning.policy.load_policy, whose options it takes)."""

@@ -86,6 +86,9 @@ class EvalOptions:
     parallel: int = 50  # environments stepped together (one planner call for all)
     seed: int = 0  # episode i is reset with seed + i
     plot: bool = True  # draw maze pictures of a few episodes (mazes only)
+    # GIFs of the first N episodes beside the JSON (MuJoCo tasks; rendered headless with
+    # EGL, or OSMesa with MUJOCO_GL=osmesa); N <= --parallel
+    video: int = 0
 
 
 def _evaluate(run_dir: Path, planner: PlannerConfig, options: EvalOptions, device: str) -> Path:
@@ -101,6 +104,7 @@ def _evaluate(run_dir: Path, planner: PlannerConfig, options: EvalOptions, devic
         plot=options.plot,
         announce=print,
         device=device,
+        videos=options.video,
     )
     return out
 

@@ -128,6 +128,11 @@ class AntMazeEnv(gym.Env):
         self.goal = mean_goal_xy(layout)
 
     @property
+    def model(self):
+        """MuJoCo's model of the ant in its maze (rendering reads it)."""
+        return self.ant.unwrapped.model  # type: ignore[attr-defined]
+
+    @property
     def data(self):
         """MuJoCo's state (qpos, qvel) of the ant."""
         return self.ant.unwrapped.data  # type: ignore[attr-defined]

@@ -33,6 +33,16 @@ EnvFactory = Callable[[], gym.Env]  # a fresh environment, truncated at the epis
 
 
 @dataclass
+class EpisodeRecording:
+    """What a video of one episode needs: MuJoCo's state and the chosen plan at each step."""
+
+    seed: int  # the episode's reset seed (a fresh env reset with it has the same scene)
+    qpos: list[np.ndarray] = field(default_factory=list)  # (nq,) per step, the start first
+    qvel: list[np.ndarray] = field(default_factory=list)
+    plans: list[np.ndarray | None] = field(default_factory=list)  # (H, obs_dim) or None
+
+
+@dataclass
 class RolloutResult:
     rewards: np.ndarray  # (episodes, T) reward of every step (0 after a termination)
     successes: np.ndarray  # (episodes,) bool: the env reported info["success"] at some step
@@ -42,6 +52,7 @@ class RolloutResult:
     policy_seconds: float = 0.0  # wall time spent in the policy
     policy_calls: int = 0  # policy calls (one per environment step per batch)
     policy_actions: int = 0  # actions asked for: environments in each call, summed
+    recordings: list[EpisodeRecording] = field(default_factory=list)  # the first episodes'
 
     @property
     def returns(self) -> np.ndarray:
@@ -59,8 +70,19 @@ def rollout(
     record_steps: tuple[int, ...] = (),
     progress: bool = True,
     desc: str = "evaluate",
+    record_episodes: int = 0,
 ) -> RolloutResult:
-    """Run `episodes` episodes, `parallel` at a time; episode i is reset with seed + i."""
+    """Run `episodes` episodes, `parallel` at a time; episode i is reset with seed + i.
+
+    The first `record_episodes` (of the first batch, so at most `parallel`) keep MuJoCo's
+    state and the selected plan at every step, for videos.
+    """
+    if record_episodes > min(parallel, episodes):
+        raise ValueError(
+            f"need --video <= --parallel and --episodes ({min(parallel, episodes)}), got "
+            f"{record_episodes}"
+        )
+    recordings = [EpisodeRecording(seed + i) for i in range(record_episodes)]
     rewards = np.zeros((episodes, episode_length))
     successes = np.zeros(episodes, dtype=bool)
     paths: list[np.ndarray] = []
@@ -96,6 +118,11 @@ def rollout(
             actions_asked += int(running.sum())
             if first == 0 and step in record_steps and running.all():
                 recorded[step] = decision
+            if first == 0:
+                for j, recording in enumerate(recordings):
+                    if running[j]:
+                        row = j if running.all() else int(np.searchsorted(rows, j))
+                        _record_step(recording, envs[j], decision, row)
             next_obs = []
             for j, env in enumerate(envs):
                 o, reward, terminated, _, info = env.step(actions[j])
@@ -115,13 +142,35 @@ def rollout(
                 path.extend([obs] * remaining)
                 bar.update(len(ids) * remaining)
                 break
+        for j, recording in enumerate(recordings if first == 0 else []):
+            if not isinstance(envs[j], _Finished):  # the state the last action led to
+                _record_step(recording, envs[j], None, 0)
         for env in envs:
             env.close()
         paths.append(np.stack(path, axis=1))
     bar.close()
     return RolloutResult(
-        rewards, successes, np.concatenate(paths), recorded, seconds, calls, actions_asked
+        rewards,
+        successes,
+        np.concatenate(paths),
+        recorded,
+        seconds,
+        calls,
+        actions_asked,
+        recordings,
     )
+
+
+def _record_step(recording: EpisodeRecording, env: gym.Env, decision: Any, row: int) -> None:
+    data = getattr(env.unwrapped, "data", None)
+    if data is None or not hasattr(data, "qpos"):
+        raise ValueError(
+            f"videos need a MuJoCo environment; {env.unwrapped.__class__.__name__} is not one"
+        )
+    recording.qpos.append(np.array(data.qpos))
+    recording.qvel.append(np.array(data.qvel))
+    candidates = getattr(decision, "candidates", None)  # the planner's; baselines have none
+    recording.plans.append(None if candidates is None else candidates[row, decision.best[row]])
 
 
 class _Finished:

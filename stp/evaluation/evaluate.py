@@ -23,6 +23,7 @@ from stp.evaluation.scores import (
     format_table,
     summarize,
 )
+from stp.evaluation.videos import check_video_support, video_bytes, write_videos
 from stp.planning.planner import PlannerConfig, STPPlanner
 from stp.runs.run_dir import RunPaths, load_run
 from stp.storage import check_writable
@@ -38,12 +39,14 @@ def evaluate_run(
     progress: bool = True,
     announce: Callable[[str], object] | None = None,
     device: str | torch.device = "cpu",
+    videos: int = 0,
 ) -> tuple[ScoreSummary, Path]:
     """Evaluate `run_dir`'s last checkpoint; returns the summary and the JSON file written.
 
     `announce` (e.g. `print`) gets the score table before anything is written, so a score
     is never lost to a failed write; the results folder is checked for writing first.
     `device` is where the planner runs (any device, whichever one trained the run).
+    `videos` GIFs of the first episodes are written beside the JSON (videos.py).
     """
     if episodes < 1 or parallel < 1:
         raise ValueError(f"need --episodes >= 1 and --parallel >= 1, got {episodes}, {parallel}")
@@ -55,10 +58,15 @@ def evaluate_run(
     run = load_run(Path(run_dir), device)
     out_dir = Path(run_dir) / "eval"
     # Fail before minutes of rollouts, not after, when results cannot be written.
-    check_writable(out_dir, results_bytes(episodes, plot), what="evaluation results")
+    needed = results_bytes(episodes, plot) + video_bytes(videos)
+    check_writable(out_dir, needed, what="evaluation results")
     probe = run.task.make_env()
-    env_dim = probe.observation_space.shape[0]
-    probe.close()
+    try:
+        env_dim = probe.observation_space.shape[0]
+        if videos:
+            check_video_support(probe)
+    finally:
+        probe.close()
     if env_dim != len(run.normalizer.mean):
         raise ValueError(
             f"{run_dir} was trained on {len(run.normalizer.mean)}-dim observations but "
@@ -86,6 +94,7 @@ def evaluate_run(
         record,
         progress=progress,
         desc=f"evaluate {run.task.name}",
+        record_episodes=videos,
     )
     summary = summarize(run.task, result.rewards, result.successes)
     out = RunPaths(Path(run_dir)).evaluation(label, episodes, seed)
@@ -118,6 +127,8 @@ def evaluate_run(
             plot_title(run.task.name, label, summary),
             out.with_suffix(".png"),
         )
+    if videos:
+        write_videos(run.task, result.recordings, out.with_suffix(""))
     return summary, out
 
 
