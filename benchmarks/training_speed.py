@@ -53,13 +53,14 @@ print(json.dumps(result))
 """
 
 
-def quick_steps_per_s(batch: int = 64, rounds: int = 8, steps: int = 10) -> float:
-    """Best-of-`rounds` train_step rate of the cpu preset on made-up maze2d-large windows."""
+def made_up_training(preset: str = "cpu", batch: int = 64, steps: int = 10) -> tuple:
+    """(training state, config, `steps` batches) of `preset` on made-up maze2d-large
+    windows: the cost of a step does not depend on the values."""
     from stp.data.episodes import Episodes
     from stp.runs.config import DataConfig, TrainConfig, resolve_config
     from stp.tasks import get_task
     from stp.training.distributed import Ranks
-    from stp.training.trainer import build, train_step, training_windows
+    from stp.training.trainer import build, training_windows
 
     task = get_task("maze2d-large")
     rng = np.random.default_rng(0)
@@ -72,11 +73,22 @@ def quick_steps_per_s(batch: int = 64, rounds: int = 8, steps: int = 10) -> floa
         np.arange(n) % task.episode_length == task.episode_length - 1,
     )
     config = resolve_config(
-        TrainConfig(task=task.name, batch_size=batch, run_dir=Path("unused"), data=DataConfig())
-    )
+        TrainConfig(
+            task=task.name, preset=preset, batch_size=batch, run_dir=Path("unused"),
+            data=DataConfig(),
+        )
+    )  # fmt: skip
     dataset = training_windows(task, config, episodes)
     state = build(config, task, dataset, None, Ranks(0, 1, torch.device("cpu")))
     batches = [dataset.sample(batch, state.generator) for _ in range(steps)]
+    return state, config, batches
+
+
+def quick_steps_per_s(batch: int = 64, rounds: int = 8, steps: int = 10) -> float:
+    """Best-of-`rounds` train_step rate of the cpu preset on made-up maze2d-large windows."""
+    from stp.training.trainer import train_step
+
+    state, config, batches = made_up_training("cpu", batch, steps)
     for b in batches:  # warm-up
         train_step(state, b, config)
     best = float("inf")

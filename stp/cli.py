@@ -65,19 +65,22 @@ class Runtime:
 
     device: str = "auto"  # auto (CUDA if present, else CPU), cpu, cuda, cuda:N or mps
     bf16: bool = False  # bf16 autocast of the training forward passes; CUDA only, refused elsewhere
-    # torch's CPU threads (default: torch's, one per core). 1 on a machine whose host steals
-    # CPU time: torch's threads then wait on each other (OMP_NUM_THREADS=1 does the same).
+    # torch's CPU threads (default: one per core that other work leaves free, sampled at
+    # the start; stp/threads.py). Results are the same at any count.
     threads: int | None = None
 
 
 def _use_threads(threads: int | None) -> None:
-    """Set torch's intra-op threads for this command (evaluation JSONs record the count)."""
-    import torch
+    """Set torch's threads for this command (evaluation JSONs record the count)."""
+    from stp.threads import usable_cores, use_threads
 
-    if threads is not None:
-        if threads < 1:
-            raise ValueError(f"invalid option: need --threads >= 1, got {threads}")
-        torch.set_num_threads(threads)
+    count = use_threads(threads)
+    if threads is None and count < usable_cores() and "OMP_NUM_THREADS" not in os.environ:
+        print(
+            f"stp: other work is using the CPU; running on {count} torch thread(s) "
+            "(--threads N to choose)",
+            file=sys.stderr,
+        )
 
 
 @dataclass
@@ -188,7 +191,7 @@ def evaluate_command(
     planner: Annotated[PlannerConfig, tyro.conf.arg(name="")] = PlannerConfig(),  # noqa: B008
     options: Annotated[EvalOptions, tyro.conf.arg(name="")] = EvalOptions(),  # noqa: B008
     device: str = "auto",  # auto (CUDA if present, else CPU), cpu, cuda, cuda:N or mps
-    threads: int | None = None,  # torch's CPU threads (default: torch's); see stp train
+    threads: int | None = None,  # torch's CPU threads (default: the free cores); see stp train
 ) -> None:
     """Evaluate a run: D4RL-normalised score (mean ± s.e.), returns, success rate."""
     from stp.training.distributed import refuse_torchrun

@@ -3,6 +3,7 @@
 from __future__ import annotations
 
 import dataclasses
+import os
 from pathlib import Path
 
 import pytest
@@ -14,6 +15,9 @@ from stp.runs.config import DataConfig, ModelConfig, TrainConfig
 from stp.tasks import get_task
 
 TINY_STEPS = 3000
+# The commands' default thread count (stp/threads.py) is this when it is set: tests run
+# them in-process and in subprocesses at one thread, without sampling the cores.
+os.environ["OMP_NUM_THREADS"] = "1"
 
 
 @pytest.fixture(autouse=True)

@@ -15,7 +15,7 @@ PACKAGE = Path(__file__).resolve().parents[1] / "stp"
 
 # Bottom to top; a module may import from its own layer or any layer below it.
 LAYERS: list[tuple[str, ...]] = [
-    ("stp.atomic", "stp.device", "stp.storage"),
+    ("stp.atomic", "stp.device", "stp.storage", "stp.threads"),
     ("stp.envs",),
     ("stp.tasks",),
     ("stp.data",),
