@@ -74,7 +74,8 @@ def test_busy_cores_measures_real_load(unset_omp):
 
 
 def test_training_is_bitwise_the_same_at_one_and_two_threads(tiny_config: TrainConfig):
-    """The cpu preset's networks (not the tests' tiny ones) after 20 steps."""
+    """The cpu preset's networks (not the tests' tiny ones) after 20 steps; each log row
+    says the thread count."""
     weights = []
     for count in (1, 2):
         torch.set_num_threads(count)
@@ -85,6 +86,9 @@ def test_training_is_bitwise_the_same_at_one_and_two_threads(tiny_config: TrainC
             run_dir=tiny_config.run_dir.with_name(f"run-{count}"),
         )
         run_dir = train(config, progress=False)
+        header, *rows = RunPaths(run_dir).log_csv.read_text().splitlines()
+        assert header.endswith(",steps_per_s,torch_threads")
+        assert {row.split(",")[-1] for row in rows} == {str(count)}  # logged, not configured
         weights.append(torch.load(RunPaths(run_dir).last, weights_only=False)["networks"])
     assert weights[0].keys() == weights[1].keys()
     assert all(torch.equal(weights[0][k], weights[1][k]) for k in weights[0])

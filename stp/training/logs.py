@@ -6,6 +6,7 @@ import csv
 import time
 from contextlib import nullcontext, suppress
 
+import torch
 from torch.utils.tensorboard import SummaryWriter
 
 from stp.atomic import atomic_write
@@ -21,7 +22,9 @@ class TrainingLog:
         self.paths, self.start_step = paths, start_step
 
     def __enter__(self) -> TrainingLog:
-        header = ",".join(["step", *LOSS_KEYS, "steps_per_s"]) + "\r\n"  # as csv writes rows
+        # torch_threads: the thread count of the process that logged the row (--threads),
+        # a fact about the machine, so it is logged here and not saved in the config.
+        header = ",".join(["step", *LOSS_KEYS, "steps_per_s", "torch_threads"]) + "\r\n"
         kept = [header]
         if self.start_step > 0 and self.paths.log_csv.is_file():
             # Rows logged after the checkpoint we resume from will be logged again; a
@@ -43,7 +46,8 @@ class TrainingLog:
         now = time.perf_counter()
         rate = (step - self.last_step) / max(now - self.tick, 1e-9)
         self.last_step, self.tick = step, now
-        self.csv.writerow([step, *(f"{losses[k]:.6g}" for k in LOSS_KEYS), f"{rate:.2f}"])
+        losses_text = (f"{losses[k]:.6g}" for k in LOSS_KEYS)
+        self.csv.writerow([step, *losses_text, f"{rate:.2f}", torch.get_num_threads()])
         self.file.flush()
         for key, value in losses.items():
             self.tensorboard.add_scalar(f"train/{key}", value, step)
