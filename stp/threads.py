@@ -1,14 +1,15 @@
 """`--threads`: torch's CPU threads, by default as many as the cores other work leaves free.
 
-torch's own default, one thread per core, is the fastest on an idle machine (measured:
-2 threads train the cpu preset 1.2x and plan 1.5x faster than 1 on this project's 2-core
-build machine). When other processes or the virtual machine's host take CPU time, the
-threads wait on each other and the same 2 threads train 3x slower than 1
-(benchmarks/RESULTS.md, "Speed"). So the default samples how busy the cores are for a
-quarter of a second (`/proc/stat`, steal included) and takes one thread per free core;
-OMP_NUM_THREADS, where set, is the user's choice and is kept.
-Results do not depend on the count: the cpu preset trains bit for bit the same at 1 and
-2 threads (tests/test_threads.py).
+torch's own default, one thread per core, is the fastest on an idle machine (measured on
+this project's 2-core build machine, cpu preset: 2 threads train at 23.1 steps/s against
+18.0 for 1 thread, and plan 50 environments in 692 ms against 1115). When other processes
+or the virtual machine's host take CPU time, the threads wait on each other: beside two
+spinning processes the same 2 threads train at 0.34 steps/s against 11.5 for 1
+(`python benchmarks/threads.py --record [--load 2]`, benchmarks/RESULTS.md, "Speed").
+So the default samples how busy the cores are for a quarter of a second (`/proc/stat`,
+steal included) and takes one thread per free core; OMP_NUM_THREADS, where set, is the
+user's choice and is kept. Results do not depend on the count: the cpu preset trains bit
+for bit the same at 1 and 2 threads (tests/test_threads.py).
 """
 
 from __future__ import annotations
