@@ -2,6 +2,8 @@
 
 from __future__ import annotations
 
+import dataclasses
+
 import numpy as np
 import pytest
 
@@ -153,3 +155,28 @@ def test_sticky_protocol_counts_every_step_from_the_first_arrival() -> None:
     hopper = summarize(get_task("hopper-medium"), rewards, np.zeros(3, dtype=bool))
     assert hopper.sticky_score_mean is None
     assert "after-first-arrival" not in format_table([("stp", hopper)])
+
+
+def test_format_table_with_a_maze_a_raw_score_and_no_sticky_score() -> None:
+    maze = dataclasses.replace(_summary(1.0), sticky_score_mean=80.04, sticky_score_sem=1.26)
+    raw = dataclasses.replace(_summary(None), normalized=False)
+    assert format_table([("maze", maze), ("raw", raw)]).split("\n") == [
+        "| variant | task | episodes | D4RL score (plain sum) | after-first-arrival score |"
+        " return | success |",
+        "| --- | --- | --- | --- | --- | --- | --- |",
+        "| maze | some-task | 7 | 61.2 ± 2.1 | 80.0 ± 1.3 | 1234.6 ± 10.0 | 100% |",
+        "| raw | some-task | 7 | 61.2 ± 2.1 (raw return: no reference returns) | n/a |"
+        " 1234.6 ± 10.0 | n/a |",
+    ]
+
+
+def test_a_task_without_reference_returns_is_scored_by_its_return() -> None:
+    task = dataclasses.replace(get_task("hopper-medium"), ref_min_score=None, ref_max_score=None)
+    returns = np.array([10.0, 30.0])
+    summary = summarize(task, one_step(returns), np.zeros(2, dtype=bool))
+    assert summary.normalized is False and task.normalized is False
+    assert summary.score_mean == summary.return_mean == 20.0
+    assert summarize(get_task("hopper-medium"), one_step(returns), np.zeros(2, bool)).normalized
+    for low, high in ((None, 1.0), (0.0, None)):  # one reference alone cannot normalise
+        half = dataclasses.replace(task, ref_min_score=low, ref_max_score=high)
+        assert not half.normalized and half.normalize_score(7.5) == 7.5

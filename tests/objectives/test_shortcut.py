@@ -226,3 +226,74 @@ def test_shortcut_samples_the_data_in_one_step_where_flow_matching_cannot():
     # The FM-only model is not broken: with many Euler steps it does reach the data.
     fm_many, _ = nearest_mode(flow, 16, False, seed)
     assert fm_many * 1.5 < fm_dist, (fm_many, fm_dist)
+
+
+@pytest.mark.parametrize("mode", ["loguniform", "dyadic", "dyadic+thirds"])
+def test_every_draw_comes_from_the_generator(mode):
+    """Not from torch's global stream: a resumed run replays its batches exactly."""
+    config = ShortcutObjectiveConfig(step_sampling=mode)
+    x_1, state = make_batch()
+    drawn = []
+    for global_seed in (1, 2):
+        torch.manual_seed(global_seed)
+        out = shortcut_targets(x_1, state, toy_fn, config, torch.Generator().manual_seed(5))
+        torch.manual_seed(global_seed + 10)
+        half, t = sample_half_steps(200, config, torch.Generator().manual_seed(6))
+        drawn.append((out.x_t, out.t, out.d, out.target, half, t))
+    for first, second in zip(*drawn, strict=True):
+        assert torch.equal(first, second)
+
+
+def test_loguniform_half_steps_are_continuous():
+    """Log-uniform d takes a new value at every draw, unlike the dyadic grids."""
+    config = ShortcutObjectiveConfig(step_sampling="loguniform")
+    half, _ = sample_half_steps(2000, config, torch.Generator().manual_seed(0))
+    assert len(torch.unique(half)) > 1900
+    # P(d < 0.01) = log(0.01 / min_step) / log(0.5 / min_step) = 0.059 for min_step 1/128
+    share = (half < 0.01).float().mean().item()
+    assert abs(share - 0.0594) < 0.015, share
+
+
+@pytest.mark.parametrize("mode", ["dyadic", "dyadic+thirds"])
+def test_grid_half_steps_cover_every_level_and_every_slot(mode):
+    config = ShortcutObjectiveConfig(step_sampling=mode)
+    half, t = sample_half_steps(40_000, config, torch.Generator().manual_seed(0))
+    dyadic = {2.0**-j for j in range(1, 8)}  # min_step 1/128: d = 1/2 .. 1/128
+    expected = dyadic | ({d / 3 for d in dyadic} if mode == "dyadic+thirds" else set())
+    values = {round(v, 6) for v in half.tolist()}  # float32 thirds
+    assert values == {round(v, 6) for v in expected}
+    for d in (0.25, 0.125, 1 / 12):
+        if mode == "dyadic" and d == 1 / 12:
+            continue
+        rows = torch.isclose(half, torch.tensor(d, dtype=torch.float32))
+        slots = torch.round(t[rows] / d)
+        assert torch.allclose(t[rows], slots * d, atol=1e-6)  # t is a multiple of d
+        # every multiple of d with t + 2d <= 1 appears, the last one t = 1 - 2d included
+        assert set(slots.long().tolist()) == set(range(round((1 - 2 * d) / d) + 1))
+
+
+def test_the_teacher_is_told_d_from_twice_the_smallest_step():
+    """Half steps below 2 min_step are asked of the teacher as d = 0 (flow matching); 2
+    min_step itself is a trained step."""
+    config = ShortcutObjectiveConfig(step_sampling="dyadic", bootstrap_fraction=1.0)
+    asked = []
+
+    def teacher(x, t, d, s):
+        asked.append(d.clone())
+        return toy_fn(x, t, d, s)
+
+    x_1, state = make_batch()
+    out = shortcut_targets(x_1, state, teacher, config, torch.Generator().manual_seed(0))
+    half = out.d / 2
+    for value, told in ((config.min_step, 0.0), (2 * config.min_step, 2 * config.min_step)):
+        rows = torch.isclose(half, torch.tensor(value))
+        assert rows.any()
+        assert torch.all(asked[0][rows] == told)
+
+
+def test_a_batch_without_bootstrap_rows_has_a_zero_consistency_term():
+    x_1, state = make_batch()
+    config = ShortcutObjectiveConfig(lambda_sc=0.0)
+    out = shortcut_targets(x_1, state, toy_fn, config, torch.Generator().manual_seed(0))
+    total, terms = shortcut_loss(torch.zeros_like(out.target), out, lambda_sc=1.0)
+    assert terms["loss_sc"] == 0.0 and torch.isclose(total, torch.tensor(terms["loss_fm"]))

@@ -1,0 +1,120 @@
+"""Mutation scores per module, from the last `mutmut run`, into results/tests.json.
+
+`mutmut run` (configured in pyproject.toml's [tool.mutmut]: the modules and the unit tests
+that cover them) edits one operator, constant or argument at a time and runs the tests
+that reach it; a mutant the tests pass is a survivor. This script counts each module's
+killed and surviving mutants and lists every survivor, each with the reason it is
+equivalent where it is one (EQUIVALENT below), so a new survivor stands out:
+
+    mutmut run && python benchmarks/mutation_report.py
+"""
+
+from __future__ import annotations
+
+import json
+import re
+import subprocess
+import sys
+import time
+from collections import Counter, defaultdict
+from pathlib import Path
+
+HERE = Path(__file__).resolve().parent
+VENV_BIN = Path(sys.executable).parent
+
+# Survivors that cannot be told apart from the original on this machine, by pattern of
+# the mutated line (as `mutmut show` prints it) and why.
+EQUIVALENT = {
+    r"device=None|device = None|, \)": (
+        "the device argument dropped or None: the CPU default, the same device on a "
+        "CPU-only machine (tests/test_gpu.py checks the device on a GPU)"
+    ),
+    r"dtype=None|astype\(None\)|asarray\(rewards, \)|arange\(1, levels \+ 1, device=device\)": (
+        "dtype dropped or None: NumPy's and torch's defaults are float64 / float32, the "
+        "dtypes asked for (2.0 ** an integer tensor is float32 too)"
+    ),
+}
+
+
+def _results() -> list[tuple[str, str]]:
+    out = subprocess.run(
+        [str(VENV_BIN / "mutmut"), "results", "--all", "true"],
+        capture_output=True,
+        text=True,
+        check=True,
+    ).stdout
+    rows = []
+    for line in out.splitlines():
+        if ":" in line:
+            name, status = line.strip().rsplit(":", 1)
+            rows.append((name.strip(), status.strip()))
+    return rows
+
+
+def _module(mutant: str) -> str:
+    return re.sub(r"\.x[_ǁ].*$", "", mutant)
+
+
+def _mutated_line(mutant: str) -> str:
+    out = subprocess.run(
+        [str(VENV_BIN / "mutmut"), "show", mutant], capture_output=True, text=True
+    ).stdout
+    added = [line[1:].strip() for line in out.splitlines() if line.startswith("+ ")]
+    return added[0] if added else ""
+
+
+def _configured_modules() -> set[str]:
+    """The modules [tool.mutmut] paths_to_mutate names (others' mutants come along)."""
+    import tomllib
+
+    config = tomllib.loads((HERE.parent / "pyproject.toml").read_text())["tool"]["mutmut"]
+    return {p.removesuffix(".py").replace("/", ".") for p in config["paths_to_mutate"]}
+
+
+def main() -> None:
+    counts: dict[str, Counter] = defaultdict(Counter)
+    survivors: dict[str, list[dict]] = defaultdict(list)
+    configured = _configured_modules()
+    for name, status in _results():
+        module = _module(name)
+        if status == "no tests" or module not in configured:
+            continue  # outside the configured modules' tested functions
+        counts[module][status] += 1
+        if status == "survived":
+            line = _mutated_line(name)
+            reason = next((why for p, why in EQUIVALENT.items() if re.search(p, line)), None)
+            survivors[module].append({"mutant": name, "line": line, "equivalent": reason})
+    modules = []
+    for module, count in sorted(counts.items()):
+        real = [s for s in survivors[module] if s["equivalent"] is None]
+        tried = sum(count.values())
+        modules.append(
+            {
+                "module": module,
+                "mutants": tried,
+                "killed": count["killed"],
+                "survived": count["survived"],
+                "killed_share": round(count["killed"] / tried, 3),
+                "killed_share_without_equivalent": round(
+                    count["killed"] / max(tried - (count["survived"] - len(real)), 1), 3
+                ),
+                "survivors": survivors[module],
+            }
+        )
+        print(
+            f"{module}: {count['killed']} of {tried} killed "
+            f"({100 * count['killed'] / tried:.0f}%), {len(real)} survivors not equivalent"
+        )
+    record = {
+        "date": time.strftime("%Y-%m-%d", time.gmtime()),
+        "tool": "mutmut",
+        "command": "mutmut run && python benchmarks/mutation_report.py",
+        "modules": modules,
+    }
+    path = HERE / "results" / "tests.json"
+    path.write_text(json.dumps(record, indent=2, ensure_ascii=False) + "\n")
+    print(f"wrote {path}")
+
+
+if __name__ == "__main__":
+    main()
