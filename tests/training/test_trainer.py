@@ -144,11 +144,18 @@ def test_nan_loss_stops_training_and_keeps_the_last_good_checkpoint(
         return (loss * float("nan") if calls["n"] == 15 else loss), terms
 
     monkeypatch.setattr(trainer, "shortcut_loss", poisoned)
-    with pytest.raises(TrainingDiverged, match="step 14"):
+    with pytest.raises(TrainingDiverged, match="step 14") as error:
         train(tiny_config, progress=False)
+    assert f"the last good checkpoint is {RunPaths(tiny_config.run_dir).last}" in str(error.value)
     payload = load_checkpoint(RunPaths(tiny_config.run_dir).last)
     assert payload["meta"]["step"] == 10
     assert all(torch.isfinite(t).all() for t in payload["networks"].values())
+    # Before the first checkpoint the message names none.
+    calls["n"] = 10
+    early = dataclasses.replace(tiny_config, run_dir=tiny_config.run_dir.with_name("early"))
+    with pytest.raises(TrainingDiverged, match="step 4") as error:
+        train(early, progress=False)
+    assert "no checkpoint was written" in str(error.value) and "last.pt" not in str(error.value)
 
 
 def test_resume_with_more_steps_extends_a_finished_run(tiny_config: TrainConfig):
