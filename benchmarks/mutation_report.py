@@ -64,11 +64,11 @@ def _mutated_line(mutant: str) -> str:
 
 
 def _configured_modules() -> set[str]:
-    """The modules [tool.mutmut] paths_to_mutate names (others' mutants come along)."""
+    """The modules [tool.mutmut] only_mutate names."""
     import tomllib
 
     config = tomllib.loads((HERE.parent / "pyproject.toml").read_text())["tool"]["mutmut"]
-    return {p.removesuffix(".py").replace("/", ".") for p in config["paths_to_mutate"]}
+    return {p.removesuffix(".py").replace("/", ".") for p in config["only_mutate"]}
 
 
 def main() -> None:
