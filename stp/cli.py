@@ -72,10 +72,10 @@ class Runtime:
 
 def _use_threads(threads: int | None) -> None:
     """Set torch's threads for this command (evaluation JSONs record the count)."""
-    from stp.threads import usable_cores, use_threads
+    from stp.threads import usable_cores, use_threads, users_threads
 
     count = use_threads(threads)
-    if threads is None and count < usable_cores() and "OMP_NUM_THREADS" not in os.environ:
+    if threads is None and users_threads() is None and count < usable_cores():
         print(
             f"stp: other work is using the CPU; running on {count} torch thread(s) "
             "(--threads N to choose)",

@@ -53,12 +53,18 @@ def busy_cores(seconds: float = SAMPLE_SECONDS) -> float | None:
     return share * (os.cpu_count() or 1)
 
 
+def users_threads() -> int | None:
+    """The count OMP_NUM_THREADS sets, where the user set one."""
+    chosen = os.environ.get("OMP_NUM_THREADS", "").strip()
+    return int(chosen) if chosen.isdigit() and int(chosen) >= 1 else None
+
+
 def default_threads() -> int:
     """OMP_NUM_THREADS where the user set it, else one thread per core that neither other
     processes nor the host are using."""
-    chosen = os.environ.get("OMP_NUM_THREADS", "").strip()
-    if chosen.isdigit() and int(chosen) >= 1:
-        return int(chosen)
+    chosen = users_threads()
+    if chosen is not None:
+        return chosen
     cores = usable_cores()
     busy = busy_cores()
     if busy is None:

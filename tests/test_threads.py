@@ -60,6 +60,8 @@ def test_busy_cores_measures_real_load(unset_omp):
         subprocess.Popen([sys.executable, "-c", "while True: pass"])
         for _ in range(os.cpu_count() or 1)
     ]
+    for cpu, hog in enumerate(hogs):  # one per core, also when pytest runs under taskset
+        os.sched_setaffinity(hog.pid, {cpu})
     try:
         import time
 

@@ -134,7 +134,7 @@ def evaluate_run(
 
 def results_bytes(episodes: int, plot: bool) -> int:
     """A generous size of what an evaluation writes: its JSON (a return per episode) and
-    its picture (measured at 130-135 KB for a 50-episode maze picture)."""
+    its picture (maze pictures of 50 episodes measured 133-213 KB)."""
     return 4096 + 32 * episodes + (400_000 if plot else 0)
 
 

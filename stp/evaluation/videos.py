@@ -42,8 +42,13 @@ def check_video_support(env: gym.Env) -> None:
         raise VideoError(
             f"--video needs a MuJoCo environment; {env.unwrapped.__class__.__name__} is not one"
         )
+    _renderer(model, 8, 8).close()
+
+
+def _renderer(model: mujoco.MjModel, height: int, width: int) -> mujoco.Renderer:
+    """MuJoCo's offscreen renderer; a machine without an OpenGL backend is one VideoError."""
     try:
-        mujoco.Renderer(model, 8, 8).close()
+        return mujoco.Renderer(model, height, width)
     except Exception as error:  # each backend fails in its own way
         raise VideoError(f"{BACKEND_HINT} ({type(error).__name__}: {error})") from None
 
@@ -78,10 +83,7 @@ def render_frames(task: TaskSpec, recording: EpisodeRecording) -> list[Image.Ima
     try:
         env.reset(seed=recording.seed)
         model, data = env.unwrapped.model, env.unwrapped.data  # type: ignore[attr-defined]
-        try:
-            renderer = mujoco.Renderer(model, HEIGHT, WIDTH)
-        except Exception as error:  # each backend fails in its own way
-            raise VideoError(f"{BACKEND_HINT} ({type(error).__name__}: {error})") from None
+        renderer = _renderer(model, HEIGHT, WIDTH)
         camera = _camera(model, overhead=task.relative_xy)
         every = max(1, -(-len(recording.qpos) // MAX_FRAMES))
         frames = []
