@@ -12,8 +12,8 @@ from pathlib import Path
 from stp.data.generation import generate_if_missing
 from stp.envs.maze import MAZE2D_STARTS
 from stp.evaluation.evaluate import evaluate_run
-from stp.objectives.shortcut import ShortcutObjectiveConfig
-from stp.planning.planner import PlannerConfig
+from stp.objectives.config import ShortcutObjectiveConfig
+from stp.planning.config import PlannerConfig
 from stp.runs.checkpoint import load_checkpoint
 from stp.runs.config import RunConfig, TrainConfig, resolve_config
 from stp.runs.run_dir import RunPaths, read_config

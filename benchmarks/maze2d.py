@@ -52,7 +52,7 @@ from _sweep import LocalJobs, Needs, RayJobs
 from stp.data.generation import generate_if_missing
 from stp.envs.maze import MAZE2D_STARTS
 from stp.evaluation.references import reference_summary
-from stp.planning.planner import PlannerConfig
+from stp.planning.config import PlannerConfig
 from stp.runs.config import RunConfig, TrainConfig, resolve_config
 from stp.tasks import get_task
 

@@ -22,7 +22,7 @@ from _common import OUT, table
 
 from stp.envs.layouts import task_layout
 from stp.evaluation.references import reference_rewards
-from stp.planning.planner import PlannerConfig
+from stp.planning.config import PlannerConfig
 from stp.runs.run_dir import RunPaths
 from stp.tasks import TaskSpec, get_task
 

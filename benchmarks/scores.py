@@ -20,7 +20,7 @@ from _common import OUT, over_seeds, save, table
 from _d3rlpy import ALGOS, evaluate_baseline
 from _stp_runs import evaluated, trained
 
-from stp.planning.planner import PlannerConfig
+from stp.planning.config import PlannerConfig
 
 
 def mean_and_error(per_seed: list[float]) -> str:

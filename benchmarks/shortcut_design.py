@@ -18,7 +18,8 @@ import torch
 from _common import save, table
 
 from stp.models.dit import ShortcutDiT
-from stp.objectives.shortcut import ShortcutObjectiveConfig, shortcut_loss, shortcut_targets
+from stp.objectives.config import ShortcutObjectiveConfig
+from stp.objectives.shortcut import shortcut_loss, shortcut_targets
 from stp.planning.sampler import sample_plans
 
 MODES = torch.tensor(

@@ -54,7 +54,8 @@ def plan_seconds(preset: str, rounds: int, environments: int = 50) -> list[float
     """Seconds per planner call for `environments` observations, per round."""
     from planning_latency import BOUNDS, make_run
 
-    from stp.planning.planner import PlannerConfig, STPPlanner
+    from stp.planning.config import PlannerConfig
+    from stp.planning.planner import STPPlanner
 
     planner = STPPlanner(make_run(preset), PlannerConfig(sampling_steps=3), *BOUNDS)
     obs = np.random.default_rng(0).normal(size=(environments, 4))

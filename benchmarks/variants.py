@@ -27,7 +27,8 @@ from _d3rlpy import ALGOS, evaluate_baseline
 from _stp_runs import evaluated, trained
 from torch.utils.flop_counter import FlopCounterMode
 
-from stp.planning.planner import PlannerConfig, STPPlanner
+from stp.planning.config import PlannerConfig
+from stp.planning.planner import STPPlanner
 from stp.runs.run_dir import load_run
 from stp.tasks import get_task
 

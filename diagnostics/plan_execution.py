@@ -30,7 +30,8 @@ from stp.data.generate.ant_policy import ant_policy_path, load_ant_policy
 from stp.data.generate.antmaze import actions_towards
 from stp.data.paths import resolve_data_dir
 from stp.envs.rollout import rollout
-from stp.planning.planner import PlannerConfig, PlanStep, STPPlanner
+from stp.planning.config import PlannerConfig
+from stp.planning.planner import PlanStep, STPPlanner
 from stp.runs.run_dir import load_run
 
 

@@ -14,8 +14,8 @@ from typing import Annotated, NoReturn
 
 import tyro
 
-from stp.data.generate.locomotion import BehaviourConfig
-from stp.planning.planner import PlannerConfig
+from stp.data.generate.behaviour_config import BehaviourConfig
+from stp.planning.config import PlannerConfig
 from stp.runs.config import TrainConfig
 from stp.storage import check_writable, describe_os_error
 
@@ -267,9 +267,6 @@ def _resume_hint(run_dir: Path) -> str:
 
 
 def main(argv: list[str] | None = None) -> None:
-    from stp.data.episodes import DatasetError
-    from stp.runs.checkpoint import CheckpointError
-
     try:
         tyro.extras.subcommand_cli_from_dict(
             {
@@ -283,7 +280,8 @@ def main(argv: list[str] | None = None) -> None:
             args=argv,
             config=(tyro.conf.OmitSubcommandPrefixes,),
         )
-    except (DatasetError, CheckpointError, FileExistsError, FileNotFoundError, ValueError) as error:
+    # A user's error (DatasetError and CheckpointError are ValueErrors): one line, exit 2.
+    except (FileExistsError, FileNotFoundError, ValueError) as error:
         print(f"stp: error: {error}", file=sys.stderr)
         raise SystemExit(2) from None
     except KeyboardInterrupt:

@@ -9,7 +9,7 @@ from pathlib import Path
 import pytest
 import torch
 
-from stp.data.generate.locomotion import BehaviourConfig
+from stp.data.generate.behaviour_config import BehaviourConfig
 from stp.data.generation import generate_dataset
 from stp.runs.config import DataConfig, ModelConfig, TrainConfig
 from stp.tasks import get_task
@@ -18,6 +18,15 @@ TINY_STEPS = 3000
 # The commands' default thread count (stp/threads.py) is this when it is set: tests run
 # them in-process and in subprocesses at one thread, without sampling the cores.
 os.environ["OMP_NUM_THREADS"] = "1"
+
+
+@pytest.fixture(autouse=True, scope="session")
+def _no_users_data_dir(tmp_path_factory: pytest.TempPathFactory):
+    """The default data directory of every test (and of the commands it starts) is a
+    temporary one: no test, nor a mutant under mutation testing, writes the user's cache."""
+    os.environ["STP_DATA_DIR"] = str(tmp_path_factory.mktemp("default-data-dir"))
+    yield
+    del os.environ["STP_DATA_DIR"]
 
 
 @pytest.fixture(autouse=True)

@@ -18,6 +18,17 @@ def test_help_lists_every_subcommand():
         assert command in result.stdout
 
 
+def test_the_command_line_is_parsed_without_importing_torch():
+    """`stp --help`, option errors and maze2d generation answer in about a second; torch
+    (2-4 s to import here) is imported by the commands that compute with it."""
+    heavy = "('torch', 'stable_baselines3')"
+    script = f"import sys, stp.cli; print(sorted(m for m in {heavy} if m in sys.modules))"
+    result = subprocess.run(
+        [sys.executable, "-c", script], capture_output=True, text=True, check=True
+    )
+    assert result.stdout.strip() == "[]"
+
+
 def test_tasks_prints_the_registry(capsys):
     main(["tasks"])
     out = capsys.readouterr().out

@@ -10,7 +10,7 @@ import numpy as np
 
 from stp.cli import main
 from stp.evaluation.evaluate import evaluate_run
-from stp.planning.planner import PlannerConfig
+from stp.planning.config import PlannerConfig
 from stp.runs.config import DataConfig, TrainConfig
 from stp.runs.run_dir import read_config
 from stp.training.trainer import train

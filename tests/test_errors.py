@@ -122,7 +122,8 @@ def test_absurd_candidates_and_sampling_steps_are_refused(tiny_config: TrainConf
 
 
 def test_steps_below_the_smallest_trained_step_are_announced(tiny_config: TrainConfig, capsys):
-    from stp.planning.planner import PlannerConfig, STPPlanner
+    from stp.planning.config import PlannerConfig
+    from stp.planning.planner import STPPlanner
 
     run = load_run(trained_tiny(tiny_config))
     bounds = -np.ones(2), np.ones(2)
@@ -288,25 +289,25 @@ def test_killed_data_generation_and_evaluation_finish_as_if_uninterrupted(
     from stp.tasks import get_task
 
     data = tmp_path / "data"
-    generate = ["data", "generate", "maze2d-umaze", "--num-transitions", "20000",
+    generate = ["data", "generate", "maze2d-umaze", "--num-transitions", "10000",
                 "--data-dir", str(data)]  # fmt: skip
     log = tmp_path / "stderr.log"
     # Killed part way through the collection: its progress bar between 10% and 89%.
     _killed_then_rerun(generate, log, r"maze2d-umaze:\s+[1-8]\d%")
-    clean = generate_dataset(get_task("maze2d-umaze"), 20000, 0, tmp_path / "clean", False)
+    clean = generate_dataset(get_task("maze2d-umaze"), 10000, 0, tmp_path / "clean", False)
     with h5py.File(data / clean.name) as a, h5py.File(clean) as b:
         np.testing.assert_array_equal(a["observations"][()], b["observations"][()])
     assert sorted(p.name for p in data.iterdir()) == [clean.name]  # no temporary file left
 
     run_dir = trained_tiny(tiny_config)
-    evaluate = ["evaluate", str(run_dir), "--episodes", "3", "--parallel", "1",
+    evaluate = ["evaluate", str(run_dir), "--episodes", "2", "--parallel", "1",
                 "--candidates", "4", "--no-plot"]  # fmt: skip
-    # Killed inside the second of three episodes (300 steps each).
-    _killed_then_rerun(evaluate, log, r"evaluate maze2d-umaze:\s+[4-5]\d%")
+    # Killed inside the second of two episodes (300 steps each).
+    _killed_then_rerun(evaluate, log, r"evaluate maze2d-umaze:\s+[6-8]\d%")
     (result,) = (run_dir / "eval").glob("*.json")
     after_kill = json.loads(result.read_text())
     result.unlink()
-    subprocess.run([sys.executable, "-m", "stp", *evaluate], check=True, capture_output=True)
+    main(evaluate)  # uninterrupted, in this process
     assert json.loads(result.read_text())["returns"] == after_kill["returns"]
 
 

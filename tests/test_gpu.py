@@ -12,7 +12,8 @@ import pytest
 import torch
 
 from stp.evaluation.evaluate import evaluate_run
-from stp.planning.planner import PlannerConfig, STPPlanner
+from stp.planning.config import PlannerConfig
+from stp.planning.planner import STPPlanner
 from stp.runs.checkpoint import load_checkpoint
 from stp.runs.config import TrainConfig
 from stp.runs.run_dir import RunPaths, load_run

@@ -21,7 +21,7 @@ from stp.tasks import TaskSpec
 
 if TYPE_CHECKING:
     from stp.data.generate.ant_policy import AntPolicyConfig
-    from stp.data.generate.locomotion import BehaviourConfig
+    from stp.data.generate.behaviour_config import BehaviourConfig
 
 # D4RL's dataset sizes for maze2d (the Minari regeneration used 1M for every maze).
 D4RL_MAZE2D_STEPS = {"umaze": 1_000_000, "medium": 2_000_000, "large": 4_000_000}

@@ -24,7 +24,8 @@ from stp.evaluation.scores import (
     summarize,
 )
 from stp.evaluation.videos import check_video_support, video_bytes, write_videos
-from stp.planning.planner import PlannerConfig, STPPlanner
+from stp.planning.config import PlannerConfig
+from stp.planning.planner import STPPlanner
 from stp.runs.run_dir import RunPaths, load_run
 from stp.storage import check_writable
 

@@ -18,7 +18,8 @@ import gymnasium as gym
 import numpy as np
 import torch
 
-from stp.planning.planner import PlannerConfig, PlanStep, STPPlanner
+from stp.planning.config import PlannerConfig
+from stp.planning.planner import PlanStep, STPPlanner
 from stp.runs.run_dir import TrainedRun, load_run
 
 

@@ -14,7 +14,7 @@ import tyro
 from stp.data.minari_tasks import task_named
 from stp.data.sources import recorded_environment
 from stp.models.config import ModelConfig, model_preset
-from stp.objectives.shortcut import ShortcutObjectiveConfig
+from stp.objectives.config import ShortcutObjectiveConfig
 from stp.tasks import TaskSpec
 
 

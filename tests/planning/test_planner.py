@@ -10,7 +10,8 @@ from torch import nn
 import stp.planning.planner as planner_module
 from stp.data.windows import Normalizer
 from stp.models.networks import STPNetworks
-from stp.planning.planner import PlannerConfig, STPPlanner, shift_one_step
+from stp.planning.config import PlannerConfig
+from stp.planning.planner import STPPlanner, shift_one_step
 from stp.planning.sampler import sample_plans, warm_start
 from stp.runs.config import ModelConfig
 from stp.runs.run_dir import TrainedRun

@@ -9,7 +9,7 @@ import pytest
 
 import stp
 from stp.evaluation.evaluate import evaluate_run
-from stp.planning.planner import PlannerConfig
+from stp.planning.config import PlannerConfig
 from stp.training.trainer import train
 
 

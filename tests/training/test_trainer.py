@@ -192,7 +192,7 @@ def test_steps_default_to_the_tasks_when_not_given(tiny_config: TrainConfig):
 
 
 def test_position_weight_defaults_to_the_tasks_under_the_cpu_preset(tiny_config: TrainConfig):
-    from stp.objectives.shortcut import ShortcutObjectiveConfig
+    from stp.objectives.config import ShortcutObjectiveConfig
     from stp.runs.config import resolve_config
 
     def weight(task: str, preset: str = "cpu", given: float | None = None) -> float | None:

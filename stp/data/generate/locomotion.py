@@ -27,6 +27,7 @@ from tqdm import tqdm
 
 from stp.atomic import atomic_write
 from stp.data.d4rl import write_d4rl
+from stp.data.generate.behaviour_config import BehaviourConfig
 from stp.data.generate.sac_runs import (
     has_partial,
     learn_resumably,
@@ -41,21 +42,6 @@ from stp.tasks import TaskSpec
 
 if TYPE_CHECKING:
     from stable_baselines3 import SAC
-
-
-@dataclass
-class BehaviourConfig:
-    """How the behaviour policy of a locomotion robot is trained."""
-
-    target_score: float = 40.0  # stop SAC at the first evaluation with this normalised score
-    # Evaluate the stop rule with the policy's mean action; its sampled actions (used to
-    # collect the data) score lower while SAC's entropy is still high.
-    eval_deterministic: bool = True
-    max_sac_steps: int = 1_000_000  # SAC environment steps at most (the policy at the end is kept)
-    eval_every: int = 5_000  # SAC steps between evaluations of the stop rule
-    eval_episodes: int = 5  # episodes per evaluation of the stop rule
-    learning_starts: int = 10_000  # uniformly random steps before SAC updates (RL Zoo value)
-    checkpoint_every: int = 25_000  # SAC steps between saves of the unfinished run (resumable)
 
 
 @dataclass
