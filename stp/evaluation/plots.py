@@ -13,7 +13,8 @@ from matplotlib.lines import Line2D
 from matplotlib.patches import Patch
 
 from stp.atomic import atomic_write
-from stp.envs.maze import MazeLayout, feasibility_penalty
+from stp.envs.maze import MazeLayout
+from stp.planning.feasibility import feasibility_penalty
 from stp.planning.planner import PlanStep
 
 

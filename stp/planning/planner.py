@@ -20,9 +20,9 @@ import numpy as np
 import torch
 
 from stp.envs.layouts import task_layout
-from stp.envs.maze import feasibility_penalty
 from stp.planning.compiled import CompiledShortcut
 from stp.planning.config import PlannerConfig
+from stp.planning.feasibility import feasibility_penalty
 from stp.planning.sampler import sample_plans, warm_start
 from stp.runs.run_dir import TrainedRun
 from stp.tasks import FeasibilityMode

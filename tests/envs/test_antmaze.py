@@ -17,7 +17,7 @@ from stp.envs.antmaze import (
 )
 from stp.envs.d4rl_ant import ANT_XML, make_d4rl_ant
 from stp.envs.layouts import task_layout
-from stp.envs.maze import feasibility_penalty
+from stp.planning.feasibility import feasibility_penalty
 from stp.tasks import get_task
 
 REFERENCE = Path(__file__).parent / "data" / "d4rl_ant_reference.npz"
