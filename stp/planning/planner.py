@@ -79,7 +79,7 @@ class STPPlanner:
         self.config = config
         self.steps: int = config.sampling_steps  # type: ignore[assignment]
         self.candidates: int = config.candidates  # type: ignore[assignment]
-        self.feasibility_mode: FeasibilityMode = config.feasibility_mode or "any"
+        self.feasibility_mode: FeasibilityMode = config.feasibility_mode  # type: ignore[assignment]
         self.model = run.networks.sampling_model
         if config.compile:
             self.model = CompiledShortcut(self.model)
@@ -109,7 +109,6 @@ class STPPlanner:
         """Forget the previous plans (new episodes start from noise)."""
         self.previous = None
 
-    @torch.inference_mode()
     def act(self, observations: np.ndarray, rows: np.ndarray | None = None) -> PlanStep:
         """observations (n, obs_dim) -> actions and the plans behind them.
 
@@ -118,72 +117,73 @@ class STPPlanner:
         the episodes still running changes nothing for them. The first call after a
         reset covers every environment.
         """
-        n, c, h = len(observations), self.candidates, self.run.horizon
-        if rows is None:
-            index = torch.arange(n, device=self.device)
-        else:
-            if self.previous is None:
-                raise ValueError("the first act() after a reset must plan every environment")
-            index = torch.as_tensor(rows, dtype=torch.long, device=self.device)
-        observations_t = torch.as_tensor(observations, dtype=torch.float32, device=self.device)
-        state = self.run.normalizer.normalize(observations_t)
-        while len(self.generators) < n:
-            seed = self.config.noise_seed + len(self.generators)
-            self.generators.append(torch.Generator(device=self.device).manual_seed(seed))
-        noise = torch.cat(
-            [
-                torch.randn(
-                    (c, h, state.shape[1]), generator=self.generators[i], device=self.device
-                )
-                for i in index.tolist()
-            ]
-        )  # (n*C, H, D)
-        if self.config.warm_start and self.previous is not None:
-            previous = self.previous[index]
-            if self.config.warm_start_shift:
-                previous = shift_one_step(previous, self.run.stride)
-            shape = noise.shape
-            x_start = warm_start(
-                previous[:, None], noise.view(n, c, *shape[1:]), self.config.warm_start_t
-            ).view(shape)
-            t_start = self.config.warm_start_t
-        else:
-            x_start, t_start = noise, 0.0
-        plans = sample_plans(
-            self.model,
-            state,  # one row per environment: its C candidates share it
-            x_start,
-            self.steps,
-            t_start,
-            self.run.step_conditioned,
-            min_trained_step=self.run.min_trained_step,
-        )
-        scores = self.run.networks.critic(plans).view(n, c)
-        plans_raw = self.run.normalizer.unnormalize(plans).view(n, c, h, -1)
-        feasible = None
-        if self.layout is not None:
-            # The wall map is checked in numpy: the one copy back besides the actions.
-            xy = plans_raw[..., :2].cpu().numpy()
-            penalty = feasibility_penalty(self.layout, xy, self.feasibility_mode)
-            feasible = penalty == 0
-            self.decisions += n
-            self.decisions_without_feasible += int((~feasible.any(axis=1)).sum())
-            scores = scores - self.config.feasibility_weight * torch.as_tensor(
-                penalty, dtype=scores.dtype, device=self.device
+        with torch.inference_mode():
+            n, c, h = len(observations), self.candidates, self.run.horizon
+            if rows is None:
+                index = torch.arange(n, device=self.device)
+            else:
+                if self.previous is None:
+                    raise ValueError("the first act() after a reset must plan every environment")
+                index = torch.as_tensor(rows, dtype=torch.long, device=self.device)
+            observations_t = torch.as_tensor(observations, dtype=torch.float32, device=self.device)
+            state = self.run.normalizer.normalize(observations_t)
+            while len(self.generators) < n:
+                seed = self.config.noise_seed + len(self.generators)
+                self.generators.append(torch.Generator(device=self.device).manual_seed(seed))
+            noise = torch.cat(
+                [
+                    torch.randn(
+                        (c, h, state.shape[1]), generator=self.generators[i], device=self.device
+                    )
+                    for i in index.tolist()
+                ]
+            )  # (n*C, H, D)
+            if self.config.warm_start and self.previous is not None:
+                previous = self.previous[index]
+                if self.config.warm_start_shift:
+                    previous = shift_one_step(previous, self.run.stride)
+                shape = noise.shape
+                x_start = warm_start(
+                    previous[:, None], noise.view(n, c, *shape[1:]), self.config.warm_start_t
+                ).view(shape)
+                t_start = self.config.warm_start_t
+            else:
+                x_start, t_start = noise, 0.0
+            plans = sample_plans(
+                self.model,
+                state,  # one row per environment: its C candidates share it
+                x_start,
+                self.steps,
+                t_start,
+                self.run.step_conditioned,
+                min_trained_step=self.run.min_trained_step,
             )
-        best = scores.argmax(dim=1)  # (N,)
-        chosen = plans.view(n, c, h, -1)[torch.arange(n, device=self.device), best]  # (N, H, D)
-        actions = self.run.networks.inverse_dynamics(chosen[:, 0], chosen[:, 1])
-        actions = torch.clamp(actions, self.action_low, self.action_high)
-        if rows is None:
-            self.previous = chosen
-        else:
-            assert self.previous is not None
-            self.previous[index] = chosen
-        return PlanStep(
-            actions=actions.cpu().numpy().astype(np.float64),
-            candidate_plans=plans_raw,
-            candidate_scores=scores,
-            chosen=best,
-            feasible=feasible,
-        )
+            scores = self.run.networks.critic(plans).view(n, c)
+            plans_raw = self.run.normalizer.unnormalize(plans).view(n, c, h, -1)
+            feasible = None
+            if self.layout is not None:
+                # The wall map is checked in numpy: the one copy back besides the actions.
+                xy = plans_raw[..., :2].cpu().numpy()
+                penalty = feasibility_penalty(self.layout, xy, self.feasibility_mode)
+                feasible = penalty == 0
+                self.decisions += n
+                self.decisions_without_feasible += int((~feasible.any(axis=1)).sum())
+                scores = scores - self.config.feasibility_weight * torch.as_tensor(
+                    penalty, dtype=scores.dtype, device=self.device
+                )
+            best = scores.argmax(dim=1)  # (N,)
+            chosen = plans.view(n, c, h, -1)[torch.arange(n, device=self.device), best]  # (N, H, D)
+            actions = self.run.networks.inverse_dynamics(chosen[:, 0], chosen[:, 1])
+            actions = torch.clamp(actions, self.action_low, self.action_high)
+            if rows is None:
+                self.previous = chosen
+            else:
+                assert self.previous is not None
+                self.previous[index] = chosen
+            return PlanStep(
+                actions=actions.cpu().numpy().astype(np.float64),
+                candidate_plans=plans_raw,
+                candidate_scores=scores,
+                chosen=best,
+                feasible=feasible,
+            )

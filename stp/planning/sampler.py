@@ -14,7 +14,6 @@ import torch
 from torch import nn
 
 
-@torch.no_grad()
 def sample_plans(
     model: nn.Module,
     state: torch.Tensor,
@@ -32,38 +31,39 @@ def sample_plans(
     `condition` / `velocity` (the DiT) embeds each group's conditioning once per step;
     any other callable S(x, t, d, state) gets the state repeated for every plan.
     """
-    if steps < 1:
-        raise ValueError(f"sampling steps K must be >= 1, got {steps}")
-    groups, per_group = state.shape[0], x_start.shape[0] // max(state.shape[0], 1)
-    if groups * per_group != x_start.shape[0]:
-        raise ValueError(f"{x_start.shape[0]} plans do not split into {groups} states")
-    if x_start.shape[0] > chunk_size and groups > 1:
-        chunk = max(chunk_size // per_group, 1)  # whole groups per chunk
-        return torch.cat([
-            sample_plans(
-                model, s, x, steps, t_start, condition_on_step, chunk_size, min_trained_step
-            )
-            for s, x in zip(state.split(chunk), x_start.split(chunk * per_group), strict=True)
-        ])  # fmt: skip
-    d = (1.0 - t_start) / steps
-    # Steps below the smallest trained one are taken as infinitesimal (d = 0).
-    d_model = d if condition_on_step and d >= min_trained_step else 0.0
-    grouped = hasattr(model, "condition") and hasattr(model, "velocity")
-    rows = groups if grouped else groups * per_group
-    d_cond = torch.full((rows,), d_model, device=state.device)
-    cond_state = state if grouped else state.repeat_interleave(per_group, dim=0)
-    x = x_start.clone()
-    held = x.view(groups, per_group, *x.shape[1:])  # token 0 of every plan, by group
-    held[:, :, 0] = state[:, None]
-    for i in range(steps):
-        t = torch.full((rows,), t_start + i * d, device=state.device)
-        if grouped:
-            velocity = model.velocity(x, model.condition(t, d_cond, cond_state))
-        else:
-            velocity = model(x, t, d_cond, cond_state)
-        x = x + d * velocity
-        x.view(groups, per_group, *x.shape[1:])[:, :, 0] = state[:, None]
-    return x
+    with torch.no_grad():
+        if steps < 1:
+            raise ValueError(f"sampling steps K must be >= 1, got {steps}")
+        groups, per_group = state.shape[0], x_start.shape[0] // max(state.shape[0], 1)
+        if groups * per_group != x_start.shape[0]:
+            raise ValueError(f"{x_start.shape[0]} plans do not split into {groups} states")
+        if x_start.shape[0] > chunk_size and groups > 1:
+            chunk = max(chunk_size // per_group, 1)  # whole groups per chunk
+            return torch.cat([
+                sample_plans(
+                    model, s, x, steps, t_start, condition_on_step, chunk_size, min_trained_step
+                )
+                for s, x in zip(state.split(chunk), x_start.split(chunk * per_group), strict=True)
+            ])  # fmt: skip
+        d = (1.0 - t_start) / steps
+        # Steps below the smallest trained one are taken as infinitesimal (d = 0).
+        d_model = d if condition_on_step and d >= min_trained_step else 0.0
+        grouped = hasattr(model, "condition") and hasattr(model, "velocity")
+        rows = groups if grouped else groups * per_group
+        d_cond = torch.full((rows,), d_model, device=state.device)
+        cond_state = state if grouped else state.repeat_interleave(per_group, dim=0)
+        x = x_start.clone()
+        held = x.view(groups, per_group, *x.shape[1:])  # token 0 of every plan, by group
+        held[:, :, 0] = state[:, None]
+        for i in range(steps):
+            t = torch.full((rows,), t_start + i * d, device=state.device)
+            if grouped:
+                velocity = model.velocity(x, model.condition(t, d_cond, cond_state))
+            else:
+                velocity = model(x, t, d_cond, cond_state)
+            x = x + d * velocity
+            x.view(groups, per_group, *x.shape[1:])[:, :, 0] = state[:, None]
+        return x
 
 
 def warm_start(

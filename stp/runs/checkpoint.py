@@ -57,13 +57,26 @@ def save_checkpoint(path: Path, payload: dict[str, Any], kept: Path | None = Non
 
 
 def load_checkpoint(path: Path) -> dict[str, Any]:
-    """Read a checkpoint onto the CPU, whatever device wrote it; callers move what they use."""
+    """Read a checkpoint onto the CPU, whatever device wrote it; callers move what they use.
+
+    Only tensors and plain data are unpickled (`weights_only`): all a checkpoint holds, so a
+    file from elsewhere cannot run code when it is loaded.
+    """
     if not path.is_file():
         raise CheckpointError(f"{path}: no checkpoint here; train first with `stp train TASK`")
     try:
-        payload = torch.load(path, map_location="cpu", weights_only=False)
+        payload = torch.load(path, map_location="cpu", weights_only=True)
     except Exception as error:  # unpickling, truncation, foreign formats
-        raise CheckpointError(f"{path}: not a readable stp checkpoint ({error})") from None
+        text = str(error)
+        if "Unsupported global" in text:  # torch refused to build a Python object
+            raise CheckpointError(
+                f"{path}: not an stp checkpoint: it holds Python objects besides tensors and "
+                "plain data, which stp does not load (they could run code)"
+            ) from None
+        # torch's unpickling errors run to many lines of advice; the file is just unreadable.
+        reason = "truncated, or not a torch file" if "Weights only load" in text else text
+        reason = (reason.splitlines() or [type(error).__name__])[0]
+        raise CheckpointError(f"{path}: not a readable stp checkpoint ({reason})") from None
     if not isinstance(payload, dict) or "meta" not in payload:
         raise CheckpointError(f"{path}: not an stp checkpoint (no 'meta' entry)")
     missing = [key for key in META_KEYS if key not in payload["meta"]]

@@ -205,3 +205,73 @@ def test_d4rl_frame_cell_centres_land_on_pointmazes() -> None:
     mapped, _ = d4rl_maze_to_pointmaze(obs, np.zeros_like(qpos), layout.rows, layout.cols)
     centres = np.array([layout.cell_center(np.array(c)) for c in cells])
     np.testing.assert_allclose(mapped[:, :2], centres, atol=1e-5)
+
+
+def test_a_step_on_the_radius_is_inside_the_goal() -> None:
+    assert goal_passes(np.array([1.0, 0.5, 1.0, 0.5]), 0.5) == [(1, 1), (3, 3)]
+
+
+def test_cut_paths_keep_their_source_and_carry_no_terminals() -> None:
+    x = np.arange(-3, 0.01, 0.5)
+    episodes = stream(x)
+    paths = goal_directed_paths(episodes, GOAL, 0.5, max_path_length=2, continuous=True)
+    assert paths.lengths.tolist() == [2]  # the shortest allowed path
+    assert paths.source == episodes.source == "<memory>"
+    assert paths.terminals.dtype == bool and not paths.terminals.any()
+    assert paths.lengths.dtype == np.int64 and paths.starts.dtype == np.int64
+
+
+def test_a_path_never_ends_in_the_next_episode() -> None:
+    # Episode A ends inside the goal disc at 0.25; B starts right on the goal's centre.
+    x = np.array([-1.0, -0.75, -0.5, -0.25, 0.0, 1.0, 2.0])
+    episodes = stream(x, episode_ends=[3])
+    paths = goal_directed_paths(episodes, GOAL, 0.5, 1000, continuous=False)
+    assert paths.lengths.tolist() == [4, 1]
+    np.testing.assert_allclose(paths.observations[:, 0], [-1.0, -0.75, -0.5, -0.25, 0.0])
+
+
+def test_refusals_are_exact_single_lines() -> None:
+    with pytest.raises(ValueError) as error:
+        goal_directed_paths(stream(np.zeros(3)), GOAL, 0.5, max_path_length=1, continuous=True)
+    assert str(error.value) == "max_path_length must be at least 2, got 1"
+    with pytest.raises(DatasetError) as error:
+        goal_directed_paths(stream(np.arange(2, 5.0, 0.5)), GOAL, 0.5, 100, continuous=True)
+    assert str(error.value) == (
+        "<memory>: no step comes within 0.5 of the evaluation goal [0.0, 0.0], so no "
+        "goal-directed path can be cut; check that the file is this maze's, or train on "
+        "arrival-to-arrival episodes with --data.maze-paths arrivals"
+    )
+    with pytest.raises(DatasetError) as error:
+        first_arrival_paths(collection([(5, False), (7, False)]), GOAL, 0.5)
+    assert str(error.value) == (
+        "<memory>: no episode reaches the evaluation goal (no terminal step), so no "
+        "goal-reaching path can be cut; check that the file is this maze's, or train on all "
+        "episodes with --data.maze-paths arrivals"
+    )
+
+
+@pytest.mark.parametrize(
+    "offset,begins_a_new_episode",
+    [(0.0, False), (0.5 + 5e-4, False), (0.5 + 3e-3, True), (1.0, True)],
+)
+def test_a_piece_after_an_arrival_is_a_new_episode_when_it_starts_off_the_goal(
+    offset: float, begins_a_new_episode: bool
+) -> None:
+    """Off the goal disc by more than float32's rounding: a reset; on it: a continuation.
+    The goal is away from the origin, so the distance is measured from it."""
+    goal = np.array([3.0, -2.0])
+    episodes = collection([(4, True), (3, True), (5, False)])
+    xy = np.full((12, 2), 9.0, dtype=np.float32)
+    xy[4] = goal + np.array([0.0, offset])  # the first step after A's arrival
+    episodes = Episodes(
+        observations=np.column_stack([xy, episodes.observations[:, 2]]),
+        actions=episodes.actions,
+        rewards=episodes.rewards,
+        terminals=episodes.terminals,
+        starts=episodes.starts,
+        lengths=episodes.lengths,
+        source="collection.hdf5",
+    )
+    paths = first_arrival_paths(episodes, goal, 0.5)
+    assert paths.lengths.tolist() == ([4, 3] if begins_a_new_episode else [4])
+    assert paths.source == "collection.hdf5"

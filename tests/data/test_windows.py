@@ -235,3 +235,87 @@ def test_dataset_uses_given_normalizer_and_scaler(episodes: Episodes) -> None:
     b = ds.sample(8, torch.Generator().manual_seed(0))
     rows = _rows(ds, b.windows[:, 0], episodes.observations)
     np.testing.assert_allclose(b.windows[:, 0].numpy(), episodes.observations[rows] / 2.0)
+
+
+def test_the_dataset_says_its_shape(episodes: Episodes) -> None:
+    ds = WindowDataset(episodes, horizon=3, stride=2, discount=0.5)
+    assert (ds.horizon, ds.stride, ds.obs_dim, ds.action_dim) == (3, 2, 2, 3)
+
+
+def test_stride_refusal_is_one_exact_line(episodes: Episodes) -> None:
+    with pytest.raises(DatasetError) as info:
+        WindowDataset(episodes, horizon=4, stride=6, discount=0.5)
+    assert str(info.value) == (
+        f"{SOURCE}: H=4, M=6 fit no episode: the longest has 6 steps but stride M needs at "
+        "least 7; lower --stride"
+    )
+
+
+@pytest.mark.parametrize("absorbing_end", [None, True])
+def test_critic_targets_follow_the_datasets_reward_options(
+    episodes: Episodes, absorbing_end: bool | None
+) -> None:
+    """The scaler's range is the returns-to-go's, with every reward option passed on (and
+    no absorbing tail unless asked for)."""
+    options = dict(terminal_penalty=-5.0, reward_shift=-1.0)
+    absorbing = {} if absorbing_end is None else {"absorbing_end": absorbing_end}
+    ds = WindowDataset(episodes, horizon=3, stride=2, discount=0.9, **absorbing, **options)
+    rtg = returns_to_go(episodes, 0.9, bool(absorbing_end), **options)
+    assert (ds.return_scaler.low, ds.return_scaler.high) == (rtg.min(), rtg.max())
+    batch = ds.sample(64, torch.Generator().manual_seed(0))
+    starts = _rows(ds, batch.windows[:, 0], episodes.observations)
+    expected = ds.return_scaler.scale(torch.from_numpy(rtg[starts])).float()
+    torch.testing.assert_close(batch.returns, expected)
+
+
+def test_each_episode_pads_with_its_own_last_state_at_rest(episodes: Episodes) -> None:
+    ds = WindowDataset(episodes, horizon=3, stride=2, discount=0.5, rest_dims=(1,))
+    windows = ds.normalizer.unnormalize(ds._states[ds.window_indices(torch.arange(N))])
+    for k, last in ((3, 3), (8, 9), (12, 12)):  # each episode's last step
+        np.testing.assert_allclose(windows[k, -1].numpy(), [last, 0.0], atol=1e-5)
+
+
+def test_normalizer_floors_only_near_constant_dimensions() -> None:
+    rng = np.random.default_rng(0)
+    z = rng.standard_normal((1000, 1))
+    z = (z - z.mean()) / z.std()  # exactly mean 0, std 1
+    observations = np.concatenate([5e-4 * z, 2e-3 * z, 0.5 * z], axis=1).astype(np.float32)
+    np.testing.assert_allclose(Normalizer.fit(observations).std, [1.0, 2e-3, 0.5], rtol=1e-4)
+
+
+def test_return_scaler_divides_by_the_range_however_small() -> None:
+    scaler = ReturnScaler(1.0, 1.5)
+    np.testing.assert_allclose(scaler.scale(torch.tensor([1.0, 1.25, 1.5])).numpy(), [-1, 0, 1])
+    assert ReturnScaler(2.0, 2.0).scale(torch.tensor([2.0])).item() == -1.0  # no division by 0
+
+
+def test_inverse_dynamics_episodes_of_exactly_m_plus_one_steps_give_one_tuple_each(
+    episodes: Episodes,
+) -> None:
+    short = Episodes.from_flat(
+        observations=np.arange(12, dtype=np.float64).reshape(6, 2),
+        actions=np.zeros((6, 3)),
+        rewards=np.zeros(6),
+        terminals=np.zeros(6, bool),
+        episode_ends=np.array([0, 0, 1, 0, 0, 1], bool),  # two episodes of 3 steps
+    )
+    ds = WindowDataset(episodes, horizon=3, stride=2, discount=0.5, id_episodes=short)
+    batch = ds.sample(200, torch.Generator().manual_seed(0))
+    s = ds.normalizer.unnormalize(batch.id_states)[:, 0].round().numpy()
+    s_next = ds.normalizer.unnormalize(batch.id_next_states)[:, 0].round().numpy()
+    assert set(zip(s.tolist(), s_next.tolist(), strict=True)) == {(0.0, 4.0), (6.0, 10.0)}
+
+
+@pytest.mark.parametrize("separate_id_episodes", [False, True])
+def test_a_moved_dataset_samples_the_same_batches(
+    episodes: Episodes, separate_id_episodes: bool
+) -> None:
+    id_episodes = _episodes() if separate_id_episodes else None
+    ds = WindowDataset(episodes, horizon=3, stride=2, discount=0.5, id_episodes=id_episodes)
+    before = ds.sample(32, torch.Generator().manual_seed(3))
+    assert ds.to("cpu") is ds
+    after = ds.sample(32, torch.Generator().manual_seed(3))
+    for name in ("windows", "returns", "id_states", "id_next_states", "id_actions"):
+        assert torch.equal(getattr(before, name), getattr(after, name)), name
+    # The plans' own states double as the inverse-dynamics ones: one copy on the device.
+    assert (ds._id_states is ds._states) == (not separate_id_episodes)

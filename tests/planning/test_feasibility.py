@@ -3,6 +3,7 @@
 from __future__ import annotations
 
 import numpy as np
+import pytest
 
 from stp.envs.maze import AGENT_RADIUS, MAZE_LAYOUTS
 from stp.planning.feasibility import disc_in_wall, feasibility_penalty
@@ -99,3 +100,51 @@ def test_prefix_mode_ranks_plans_that_touch_by_how_long_they_stay_clear() -> Non
     assert penalty[2] == 0.0
     assert 1.0 < penalty[1] < penalty[0] <= 2.0
     np.testing.assert_array_equal(feasibility_penalty(UMAZE, plans), [1.0, 1.0, 0.0])
+
+
+def test_path_points_cover_each_segment_from_just_after_its_start_to_its_end() -> None:
+    from stp.planning.feasibility import plan_path_points
+
+    plan = np.array([[0.0, 0.0], [4.0, 0.0], [4.0, 8.0]])
+    expected = [[1, 0], [2, 0], [3, 0], [4, 0], [4, 2], [4, 4], [4, 6], [4, 8]]
+    np.testing.assert_allclose(plan_path_points(plan), expected)
+    batch = np.stack([plan, plan + 1.0])[None]  # (1, 2, H, 2)
+    assert plan_path_points(batch).shape == (1, 2, 8, 2)
+    np.testing.assert_allclose(plan_path_points(batch)[0, 1], np.array(expected) + 1.0)
+
+
+@pytest.mark.parametrize("side", ["below", "above", "left"])
+def test_the_disc_touches_a_wall_straight_beside_it(side: str) -> None:
+    """U-Maze cell (1, 1) (x in [-1.5, -0.5], y in [0.5, 1.5]) has walls below, above and
+    to its left. A centre 0.97 radii from one of them touches it only along the axis."""
+    gap = 0.97 * AGENT_RADIUS
+    xy = {"below": [-1.0, 0.5 + gap], "above": [-1.0, 1.5 - gap], "left": [-1.5 + gap, 1.0]}
+    assert disc_in_wall(UMAZE, np.array(xy[side]), AGENT_RADIUS)
+    clear = {"below": [-1.0, 0.6 + gap], "above": [-1.0, 1.4 - gap], "left": [-1.4 + gap, 1.0]}
+    assert not disc_in_wall(UMAZE, np.array(clear[side]), AGENT_RADIUS)
+
+
+def test_an_unknown_mode_is_named() -> None:
+    with pytest.raises(ValueError) as error:
+        feasibility_penalty(UMAZE, _segment((1, 1), (1, 3), 4), mode="sum")
+    assert str(error.value) == "unknown feasibility mode 'sum'; use any, prefix or count"
+
+
+@pytest.mark.parametrize("mode", ["any", "prefix", "count"])
+def test_a_batch_of_batches_scores_each_plan_as_on_its_own(mode: str) -> None:
+    plans = np.stack(
+        [
+            _segment((1, 1), (3, 1), 6),  # through the wall row
+            _segment((1, 1), (1, 3), 6),  # clear
+            _segment((3, 1), (3, 3), 6),  # clear
+            _segment((1, 3), (1, 1), 6) + np.array([0.0, -0.45]),  # grazes the wall below late
+            _segment((1, 1), (1, 2), 6) + np.array([0.0, 1.0]),  # in the top wall throughout
+            _segment((2, 3), (1, 3), 6),  # clear
+        ]
+    ).reshape(2, 3, 6, 2)
+    batched = feasibility_penalty(UMAZE, plans, mode)
+    assert batched.shape == (2, 3) and batched.dtype == np.float64
+    single = [[feasibility_penalty(UMAZE, plan, mode) for plan in row] for row in plans]
+    np.testing.assert_array_equal(batched, single)
+    if mode == "prefix":  # the plans that touch are told apart
+        assert len(set(batched.ravel().tolist())) >= 3

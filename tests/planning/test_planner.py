@@ -473,3 +473,29 @@ def test_planning_a_subset_of_rows_matches_planning_them_all(use_warm_start):
         np.testing.assert_allclose(part.candidates, full.candidates[[0, 2]], atol=1e-6)
     with pytest.raises(ValueError, match="first act"):
         STPPlanner(run, config, -np.ones(ACT), np.ones(ACT)).act(obs[:1], np.array([1]))
+
+
+@pytest.mark.parametrize(
+    "steps,warm_start,conditioned,noted",
+    [
+        (50, True, True, True),  # d = 0.7 / 50 = 0.014 < 2 / 128
+        (50, False, True, False),  # d = 1 / 50 = 0.02: trained
+        (64, False, True, False),  # d = 1 / 64, the smallest trained step itself
+        (50, True, False, False),  # flow matching: every step is d = 0 anyway
+    ],
+)
+def test_steps_below_the_trained_ones_are_noted_once(
+    capsys, steps: int, warm_start: bool, conditioned: bool, noted: bool
+):
+    run = dataclasses.replace(make_run(), step_conditioned=conditioned, min_trained_step=1 / 64)
+    config = PlannerConfig(sampling_steps=steps, candidates=2, warm_start=warm_start)
+    STPPlanner(run, config, -np.ones(ACT), np.ones(ACT))
+    err = capsys.readouterr().err
+    if noted:
+        assert err == (
+            "note: K=50 takes steps of d=0.014, below the smallest step size this run was "
+            "trained on (0.01562); those steps are taken as flow-matching (d = 0) Euler "
+            "steps\n"
+        )
+    else:
+        assert err == ""

@@ -12,7 +12,7 @@ import pytest
 import torch
 
 from stp.data.windows import Normalizer, ReturnScaler
-from stp.models.config import ModelConfig
+from stp.models.config import ModelConfig, model_preset
 from stp.models.networks import STPNetworks
 from stp.objectives.config import ShortcutObjectiveConfig
 from stp.runs import checkpoint as checkpoint_module
@@ -56,6 +56,16 @@ def _dataset() -> SimpleNamespace:
     )
 
 
+@dataclasses.dataclass
+class _RunsCodeWhenLoaded:
+    """Unpickled, it creates the file `marker`."""
+
+    marker: Path
+
+    def __reduce__(self):
+        return (Path.touch, (self.marker,))
+
+
 def _meta(**changes) -> dict:
     meta = {key: 0 for key in META_KEYS}
     meta.update(task="maze2d-umaze", obs_dim=4, horizon=8, data_fingerprint="abc")
@@ -91,23 +101,24 @@ def test_a_failed_save_names_the_file_its_reason_and_what_to_do(
         raise RuntimeError("[enforce fail at inline_container.cc] file write failed\ndetails")
 
     monkeypatch.setattr(checkpoint_module.torch, "save", full_disk)
-    reason = "No space left on device" if failure == "oserror" else "file write failed"
+    # The reason as the OS or torch says it, one line; not the temporary file's name.
+    reason = "No space left on device"
+    if failure == "runtimeerror":
+        reason = "[enforce fail at inline_container.cc] file write failed"
     with pytest.raises(CheckpointError) as first:
         save_checkpoint(path, {"meta": _meta()}, kept=run / "checkpoints" / "last.pt")
-    message = str(first.value)
-    assert message.startswith(f"{path}: could not write the checkpoint (")
-    assert reason in message and "details" not in message
-    assert "no checkpoint was written yet" in message and "run the command again" in message
-    assert "is intact" not in message and "--resume" not in message
-
+    assert str(first.value) == (
+        f"{path}: could not write the checkpoint ({reason}); no checkpoint was written yet. "
+        "Free disk space (or fix permissions), then run the command again"
+    )
     kept = run / "checkpoints" / "last.pt"
     kept.write_bytes(b"an earlier checkpoint")
     with pytest.raises(CheckpointError) as second:
         save_checkpoint(path, {"meta": _meta()}, kept=kept)
-    message = str(second.value)
-    assert f"{kept} is intact" in message
-    assert f"resume with `stp train --resume {run}`" in message
-    assert "Free disk space (or fix permissions)" in message
+    assert str(second.value) == (
+        f"{path}: could not write the checkpoint ({reason}); {kept} is intact. Free disk "
+        f"space (or fix permissions), then resume with `stp train --resume {run}`"
+    )
     assert kept.read_bytes() == b"an earlier checkpoint"
     assert sorted(p.name for p in path.parent.iterdir()) == ["last.pt"]
 
@@ -134,8 +145,23 @@ def test_loading_refuses_what_is_not_this_stps_checkpoint(tmp_path: Path):
 
     garbage = tmp_path / "garbage.pt"
     garbage.write_bytes(b"not a torch file")
-    with pytest.raises(CheckpointError, match=r"garbage\.pt: not a readable stp checkpoint \("):
+    with pytest.raises(CheckpointError) as error:
         load_checkpoint(garbage)
+    assert (
+        str(error.value)
+        == f"{garbage}: not a readable stp checkpoint (truncated, or not a torch file)"
+    )
+
+    # A pickled Python object is never built: loading a file must not run its code.
+    code = tmp_path / "code.pt"
+    torch.save({"meta": _meta(), "hook": _RunsCodeWhenLoaded(tmp_path / "ran")}, code)
+    with pytest.raises(CheckpointError) as error:
+        load_checkpoint(code)
+    assert str(error.value) == (
+        f"{code}: not an stp checkpoint: it holds Python objects besides tensors and plain "
+        "data, which stp does not load (they could run code)"
+    )
+    assert not (tmp_path / "ran").exists()
 
     for name, payload in (("list.pt", [1, 2]), ("no-meta.pt", {"networks": {}})):
         torch.save(payload, tmp_path / name)
@@ -208,11 +234,14 @@ def test_the_payload_holds_everything_a_resume_needs(tmp_path: Path, ranks: int)
     assert payload["return_scaler"] == {"low": -3.0, "high": 7.0}
 
 
-@pytest.mark.parametrize("hidden", [64, 128])
-def test_the_size_estimate_is_just_above_the_file(tmp_path: Path, hidden: int):
+@pytest.mark.parametrize("domain,obs_dim,action_dim,horizon", [("maze2d", 4, 2, 32),
+                                                              ("antmaze", 29, 8, 40)])  # fmt: skip
+def test_the_size_estimate_is_just_above_the_file(
+    tmp_path: Path, domain: str, obs_dim: int, action_dim: int, horizon: int
+):
+    """The cpu preset's networks, with AdamW's moments: the free-space check asks for this."""
     torch.manual_seed(0)
-    model = dataclasses.replace(MODEL, hidden=hidden)
-    networks = STPNetworks(4, 2, 8, model, relative_xy=True)
+    networks = STPNetworks(obs_dim, action_dim, horizon, model_preset("cpu", domain), True)
     config = _config(tmp_path)
     optimizer = make_optimizer(networks, config)
     for group in optimizer.param_groups:  # AdamW's two moments exist after one step
@@ -225,7 +254,7 @@ def test_the_size_estimate_is_just_above_the_file(tmp_path: Path, hidden: int):
     )
     save_checkpoint(path, payload)
     size, estimate = path.stat().st_size, checkpoint_bytes(networks)
-    assert size <= estimate <= 1.25 * size + 2**16, (size, estimate)
+    assert size <= estimate <= 1.04 * size, (size, estimate)
 
 
 # --- refusals on resume ----------------------------------------------------------------
