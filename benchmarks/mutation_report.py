@@ -25,13 +25,41 @@ VENV_BIN = Path(sys.executable).parent
 # Survivors that cannot be told apart from the original on this machine, by pattern of
 # the mutated line (as `mutmut show` prints it) and why.
 EQUIVALENT = {
-    r"device=None|device = None|, \)": (
+    r"device=None|device = None|, \)$|_tensors\(None\)|map_location=None": (
         "the device argument dropped or None: the CPU default, the same device on a "
         "CPU-only machine (tests/test_gpu.py checks the device on a GPU)"
     ),
-    r"dtype=None|astype\(None\)|asarray\(rewards, \)|arange\(1, levels \+ 1, device=device\)": (
-        "dtype dropped or None: NumPy's and torch's defaults are float64 / float32, the "
-        "dtypes asked for (2.0 ** an integer tensor is float32 too)"
+    r"dtype=None|astype\(None\)|asarray\(\w+, \)|np\.zeros\([\w.]+, \)|"
+    r"arange\(1, levels \+ 1, device=device\)|as_tensor\(action_(low|high), device": (
+        "dtype dropped or None: NumPy's and torch's defaults are float64 / float32 (int64 "
+        "for integer lists), the dtypes asked for; action bounds of float64 clamp float32 "
+        "actions to the same values, which are returned as float64 anyway"
+    ),
+    r"strict=(None|False|True)\)|zip\(.*, \)": (
+        "zip's strict check changed or dropped: the sequences zipped have equal lengths by "
+        "construction, so it never fires"
+    ),
+    r"weights_only=None|torch\.load\(path, map_location=\"cpu\", \)": (
+        "weights_only left to torch's default, which is True since torch 2.6 (pinned 2.13)"
+    ),
+    r"np\.arange\(9\) \* \(np\.pi / 4\)": (
+        "a ninth check point at angle 2 pi, the same point as angle 0"
+    ),
+    r"axis=\+1\)  # \(8, 2\)|xy\[\.\.\., None, :\] - offsets": (
+        "the disc's eight edge points: stacked on axis 1 of two 1-D arrays is axis -1, and "
+        "the set of offsets is symmetric, so subtracting them checks the same points"
+    ),
+    r"reshape\(\*xy\.shape\[:-2\], -2, 2\)": (
+        "NumPy reads any negative size in reshape as the one unknown dimension, like -1"
+    ),
+    r">= radius \+ 1e-3": (
+        "the float32 tolerance's own boundary: a distance of exactly radius + 1e-3"
+    ),
+    r"std <= 1e-3": "the constant-dimension floor's own boundary: a std of exactly 1e-3",
+    r"1025|2\*\*17|2 \* 16|4 \* 1024|3 \* 1025|3 / 1024|3 \* 1024 / len|- 1024 for|- 2\*\*16": (
+        "a margin of the checkpoint size estimate: the estimate stays between the file's "
+        "size and 1.04 x it for the cpu preset's maze and AntMaze networks "
+        "(tests/runs/test_checkpoint.py), which is all the free-space check needs"
     ),
 }
 
@@ -77,8 +105,9 @@ def main() -> None:
     configured = _configured_modules()
     for name, status in _results():
         module = _module(name)
-        if status == "no tests" or module not in configured:
-            continue  # outside the configured modules' tested functions
+        if module not in configured:
+            continue
+        status = "survived" if status == "no tests" else status  # no test reaches it
         counts[module][status] += 1
         if status == "survived":
             line = _mutated_line(name)

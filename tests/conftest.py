@@ -4,6 +4,7 @@ from __future__ import annotations
 
 import dataclasses
 import os
+import shutil
 from pathlib import Path
 
 import pytest
@@ -73,8 +74,7 @@ def tiny_hopper(tmp_path_factory: pytest.TempPathFactory) -> TinyHopper:
     return hopper
 
 
-@pytest.fixture
-def tiny_config(tiny_data_dir: Path, tmp_path: Path) -> TrainConfig:
+def _tiny_train_config(data_dir: Path, run_dir: Path) -> TrainConfig:
     """A model and run small enough to train in about a second."""
     return TrainConfig(
         task="maze2d-umaze",
@@ -84,10 +84,33 @@ def tiny_config(tiny_data_dir: Path, tmp_path: Path) -> TrainConfig:
         checkpoint_every=10,
         horizon=8,
         stride=5,
-        run_dir=tmp_path / "run",
-        data=DataConfig(num_transitions=TINY_STEPS, data_dir=tiny_data_dir),
+        run_dir=run_dir,
+        data=DataConfig(num_transitions=TINY_STEPS, data_dir=data_dir),
         model=ModelConfig(hidden=16, depth=1, heads=2, critic_hidden=32, id_hidden=32),
     )
+
+
+@pytest.fixture
+def tiny_config(tiny_data_dir: Path, tmp_path: Path) -> TrainConfig:
+    """The tiny run's config, its run directory `tmp_path / "run"` (not yet trained)."""
+    return _tiny_train_config(tiny_data_dir, tmp_path / "run")
+
+
+@pytest.fixture(scope="session")
+def _tiny_run_once(tiny_data_dir: Path, tmp_path_factory: pytest.TempPathFactory) -> Path:
+    from stp.training.trainer import train
+
+    run_dir = tmp_path_factory.mktemp("tiny-run") / "run"
+    return train(_tiny_train_config(tiny_data_dir, run_dir), progress=False)
+
+
+@pytest.fixture
+def tiny_run(_tiny_run_once: Path, tiny_config: TrainConfig) -> Path:
+    """`tiny_config` trained, at its run directory: a copy of one run trained once per
+    session (training is bitwise repeatable on a CPU, and a run directory may move), so a
+    test that only needs a finished run, and may change it, does not train its own."""
+    assert tiny_config.run_dir is not None
+    return Path(shutil.copytree(_tiny_run_once, tiny_config.run_dir))
 
 
 @pytest.fixture(scope="session")

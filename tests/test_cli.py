@@ -4,6 +4,7 @@ from __future__ import annotations
 
 import subprocess
 import sys
+from pathlib import Path
 
 import pytest
 
@@ -72,10 +73,9 @@ def test_threads_option_sets_torchs_threads():
         torch.set_num_threads(before)
 
 
-def test_run_refuses_a_run_directory_with_other_settings(tiny_config, capsys):
-    from stp.training.trainer import train
+def test_run_refuses_a_run_directory_with_other_settings(tiny_run: Path, capsys):
 
-    run_dir = train(tiny_config, progress=False)
+    run_dir = tiny_run
     before = (run_dir / "checkpoints" / "last.pt").read_bytes()
     with pytest.raises(SystemExit):
         main(["run", "maze2d-umaze", "--run-dir", str(run_dir), "--steps", "31"])
@@ -84,14 +84,14 @@ def test_run_refuses_a_run_directory_with_other_settings(tiny_config, capsys):
     assert (run_dir / "checkpoints" / "last.pt").read_bytes() == before
 
 
-def test_how_often_a_run_writes_is_not_what_the_run_is(tiny_config):
+def test_how_often_a_run_writes_is_not_what_the_run_is(tiny_run: Path, tiny_config):
     import dataclasses
 
     from stp.runs.config import resolve_config
     from stp.training.resuming import resumes
     from stp.training.trainer import resume_training, train
 
-    run_dir = train(tiny_config, progress=False)
+    run_dir = tiny_run
     same = dataclasses.replace(resolve_config(tiny_config), checkpoint_every=7, log_every=3)
     assert resumes(same)
     assert train(same, resume=True, progress=False) == run_dir  # finished: nothing to do

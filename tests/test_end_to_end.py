@@ -4,6 +4,7 @@ from __future__ import annotations
 
 import dataclasses
 import json
+from pathlib import Path
 
 import h5py
 import numpy as np
@@ -16,8 +17,8 @@ from stp.runs.run_dir import read_config
 from stp.training.trainer import train
 
 
-def test_train_then_evaluate_is_reproducible(tiny_config: TrainConfig):
-    run_dir = train(tiny_config, progress=False)
+def test_train_then_evaluate_is_reproducible(tiny_run: Path):
+    run_dir = tiny_run
     planner = PlannerConfig(candidates=4)
     first, out = evaluate_run(run_dir, planner, episodes=3, parallel=2, progress=False)
     saved = json.loads(out.read_text())
@@ -36,10 +37,10 @@ def test_train_then_evaluate_is_reproducible(tiny_config: TrainConfig):
     assert np.isclose(first.score_mean, expected.mean())
 
 
-def test_evaluation_does_not_depend_on_how_episodes_are_batched(tiny_config, monkeypatch):
+def test_evaluation_does_not_depend_on_how_episodes_are_batched(tiny_run: Path, monkeypatch):
     import stp.evaluation.evaluate as evaluate_module
 
-    run_dir = train(tiny_config, progress=False)
+    run_dir = tiny_run
     drawn: list[list[np.ndarray]] = []
     monkeypatch.setattr(
         evaluate_module, "plot_rollouts", lambda layout, paths, *rest: drawn.append(paths)

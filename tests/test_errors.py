@@ -85,10 +85,8 @@ def test_run_dir_or_data_dir_naming_a_file(tmp_path: Path, capsys):
 # --- evaluation keeps its score --------------------------------------------------------
 
 
-def test_evaluation_refuses_an_unwritable_results_folder_before_it_starts(
-    tiny_config: TrainConfig, capsys
-):
-    run_dir = trained_tiny(tiny_config)
+def test_evaluation_refuses_an_unwritable_results_folder_before_it_starts(tiny_run: Path, capsys):
+    run_dir = tiny_run
     (run_dir / "eval").write_text("a file where the results folder should be")
     tick = time.perf_counter()
     err = one_line_error(["evaluate", str(run_dir), "--episodes", "50"], capsys)
@@ -96,12 +94,10 @@ def test_evaluation_refuses_an_unwritable_results_folder_before_it_starts(
     assert time.perf_counter() - tick < 30  # refused before 50 episodes of rollouts
 
 
-def test_the_table_is_printed_before_anything_is_written(
-    tiny_config: TrainConfig, monkeypatch, capsys
-):
+def test_the_table_is_printed_before_anything_is_written(tiny_run: Path, monkeypatch, capsys):
     from stp.evaluation import evaluate
 
-    run_dir = trained_tiny(tiny_config)
+    run_dir = tiny_run
 
     def full_disk(path, write, suffix=""):
         raise OSError(28, "No space left on device")
@@ -113,19 +109,19 @@ def test_the_table_is_printed_before_anything_is_written(
     assert "| K3-C2-warm-fea5-n2-seed0 | maze2d-umaze | 2 |" in captured.out
 
 
-def test_absurd_candidates_and_sampling_steps_are_refused(tiny_config: TrainConfig, capsys):
-    run_dir = trained_tiny(tiny_config)
+def test_absurd_candidates_and_sampling_steps_are_refused(tiny_run: Path, capsys):
+    run_dir = tiny_run
     err = one_line_error(["evaluate", str(run_dir), "--candidates", "100000000"], capsys)
     assert "GiB for the candidate plans" in err
     err = one_line_error(["evaluate", str(run_dir), "--sampling-steps", "1000000000"], capsys)
     assert "--sampling-steps in [1, 1000]" in err
 
 
-def test_steps_below_the_smallest_trained_step_are_announced(tiny_config: TrainConfig, capsys):
+def test_steps_below_the_smallest_trained_step_are_announced(tiny_run: Path, capsys):
     from stp.planning.config import PlannerConfig
     from stp.planning.planner import STPPlanner
 
-    run = load_run(trained_tiny(tiny_config))
+    run = load_run(tiny_run)
     bounds = -np.ones(2), np.ones(2)
     STPPlanner(run, PlannerConfig(sampling_steps=3), *bounds)
     assert "below the smallest step size" not in capsys.readouterr().err
@@ -178,10 +174,10 @@ def test_windows_the_episodes_cannot_fill_are_refused(tiny_config: TrainConfig, 
     assert "the longest episode has 100 steps" in one_line_error(argv, capsys)
 
 
-def test_checkpoint_from_before_a_config_key_was_added_still_loads(tiny_config: TrainConfig):
+def test_checkpoint_from_before_a_config_key_was_added_still_loads(tiny_run: Path):
     # A run saved by an older version has no `data.minari_id` in either file; loading it
     # must fill the default, not call the two files contradictory.
-    run_dir = trained_tiny(tiny_config)
+    run_dir = tiny_run
     paths = RunPaths(run_dir)
     payload = torch.load(paths.last, weights_only=False)
     del payload["config"]["data"]["minari_id"]
@@ -197,8 +193,8 @@ def test_checkpoint_from_before_a_config_key_was_added_still_loads(tiny_config: 
         load_run(run_dir)
 
 
-def test_config_json_that_disagrees_with_its_checkpoint(tiny_config: TrainConfig, capsys):
-    run_dir = trained_tiny(tiny_config)
+def test_config_json_that_disagrees_with_its_checkpoint(tiny_run: Path, capsys):
+    run_dir = tiny_run
     config_file = RunPaths(run_dir).config
     original = config_file.read_text()
     # Another model size: refused by evaluate and resume, naming both files.
@@ -283,7 +279,7 @@ def _killed_then_rerun(argv: list[str], log: Path, pattern: str) -> None:
 
 
 def test_killed_data_generation_and_evaluation_finish_as_if_uninterrupted(
-    tiny_config: TrainConfig, tmp_path: Path
+    tiny_run: Path, tmp_path: Path
 ):
     from stp.data.generation import generate_dataset
     from stp.tasks import get_task
@@ -299,7 +295,7 @@ def test_killed_data_generation_and_evaluation_finish_as_if_uninterrupted(
         np.testing.assert_array_equal(a["observations"][()], b["observations"][()])
     assert sorted(p.name for p in data.iterdir()) == [clean.name]  # no temporary file left
 
-    run_dir = trained_tiny(tiny_config)
+    run_dir = tiny_run
     evaluate = ["evaluate", str(run_dir), "--episodes", "2", "--parallel", "1",
                 "--candidates", "4", "--no-plot"]  # fmt: skip
     # Killed inside the second of two episodes (300 steps each).

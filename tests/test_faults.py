@@ -21,9 +21,7 @@ from cli_errors import one_line_error
 from stp.cli import main
 from stp.data.d4rl import load_d4rl, write_d4rl
 from stp.data.episodes import DatasetError
-from stp.runs.config import TrainConfig
 from stp.runs.run_dir import RunPaths, load_run
-from stp.training.trainer import train
 
 STP = [sys.executable, "-m", "stp"]
 
@@ -161,8 +159,8 @@ def test_training_on_a_full_disk_keeps_last_pt_and_resumes_once_there_is_room(
     assert not any(".tmp" in x for x in lines[lines.index("resumed=0") + 2 :])
 
 
-def test_a_run_on_a_read_only_mount(tiny_config: TrainConfig, tmp_path: Path, mounts):
-    run_dir = train(tiny_config, progress=False)
+def test_a_run_on_a_read_only_mount(tiny_run: Path, tmp_path: Path, mounts):
+    run_dir = tiny_run
     folder = run_dir.parent
     out = mounts(
         f"mount --bind {folder} {folder} && mount -o remount,bind,ro {folder} && "
@@ -199,9 +197,9 @@ def test_training_on_a_disk_too_small_for_a_checkpoint_is_refused_before_the_ste
 
 
 def test_evaluation_on_a_full_disk_is_refused_before_the_rollouts(
-    tiny_config: TrainConfig, tmp_path: Path, mounts
+    tiny_run: Path, tmp_path: Path, mounts
 ):
-    run_dir = train(tiny_config, progress=False)
+    run_dir = tiny_run
     disk = tmp_path / "disk"
     disk.mkdir()
     copy = disk / "run"
@@ -256,8 +254,8 @@ def _without_permission_bypass() -> list[str]:
     return ["setpriv", "--bounding-set=-dac_override,-dac_read_search"]
 
 
-def test_an_unreadable_config_json_is_one_line(tiny_config: TrainConfig):
-    run_dir = train(tiny_config, progress=False)
+def test_an_unreadable_config_json_is_one_line(tiny_run: Path):
+    run_dir = tiny_run
     config = RunPaths(run_dir).config
     config.chmod(0)
     try:
@@ -280,10 +278,8 @@ def test_an_unreadable_config_json_is_one_line(tiny_config: TrainConfig):
 # --- lost and corrupt checkpoints ---------------------------------------------------------
 
 
-def test_resume_without_last_pt_starts_from_the_newest_periodic_checkpoint(
-    tiny_config: TrainConfig, capsys
-):
-    run_dir = train(tiny_config, progress=False)  # checkpoints at 10, 20, 30
+def test_resume_without_last_pt_starts_from_the_newest_periodic_checkpoint(tiny_run: Path, capsys):
+    run_dir = tiny_run  # checkpoints at 10, 20, 30
     paths = RunPaths(run_dir)
     paths.last.unlink()
     paths.periodic(30).unlink()
@@ -298,8 +294,8 @@ def test_resume_without_last_pt_starts_from_the_newest_periodic_checkpoint(
     assert load_run(run_dir).step == 40
 
 
-def test_resume_with_no_checkpoint_left_is_refused_not_restarted(tiny_config: TrainConfig, capsys):
-    run_dir = train(tiny_config, progress=False)
+def test_resume_with_no_checkpoint_left_is_refused_not_restarted(tiny_run: Path, capsys):
+    run_dir = tiny_run
     paths = RunPaths(run_dir)
     log = paths.log_csv.read_text()
     for path in paths.checkpoints()[1:]:
@@ -313,8 +309,8 @@ def test_resume_with_no_checkpoint_left_is_refused_not_restarted(tiny_config: Tr
     assert paths.log_csv.read_text() == log  # nothing was overwritten
 
 
-def test_a_new_run_never_overwrites_periodic_checkpoints(tiny_config: TrainConfig, capsys):
-    run_dir = train(tiny_config, progress=False)
+def test_a_new_run_never_overwrites_periodic_checkpoints(tiny_run: Path, capsys):
+    run_dir = tiny_run
     paths = RunPaths(run_dir)
     paths.last.unlink()
     before = paths.periodic(10).read_bytes()
@@ -324,8 +320,8 @@ def test_a_new_run_never_overwrites_periodic_checkpoints(tiny_config: TrainConfi
     assert paths.periodic(10).read_bytes() == before
 
 
-def test_a_torn_log_line_is_dropped_on_resume(tiny_config: TrainConfig):
-    run_dir = train(tiny_config, progress=False)
+def test_a_torn_log_line_is_dropped_on_resume(tiny_run: Path):
+    run_dir = tiny_run
     paths = RunPaths(run_dir)
     with paths.log_csv.open("a") as log:
         log.write("garbage line\n35,0.1")  # an edit and a row torn by a crash
@@ -382,8 +378,8 @@ def test_numeric_options_out_of_range_are_one_line(
     assert err == f"stp: error: invalid option: need {needed}"
 
 
-def test_evaluate_with_a_negative_seed(tiny_config: TrainConfig, capsys):
-    run_dir = train(tiny_config, progress=False)
+def test_evaluate_with_a_negative_seed(tiny_run: Path, capsys):
+    run_dir = tiny_run
     err = one_line_error(["evaluate", str(run_dir), "--seed", "-1", "--episodes", "2"], capsys)
     assert "--seed in [0, 2^32 - episodes]" in err
 
@@ -455,10 +451,10 @@ def test_commands_start_without_third_party_notices():
     assert out.returncode == 0 and out.stderr == "", out.stderr
 
 
-def test_the_checkpoint_size_estimate_is_not_below_the_file(tiny_config: TrainConfig):
+def test_the_checkpoint_size_estimate_is_not_below_the_file(tiny_run: Path):
     from stp.runs.checkpoint import checkpoint_bytes
 
-    run_dir = train(tiny_config, progress=False)
+    run_dir = tiny_run
     actual = RunPaths(run_dir).last.stat().st_size
     estimate = checkpoint_bytes(load_run(run_dir).networks)
     assert actual <= estimate <= 2 * actual, (actual, estimate)

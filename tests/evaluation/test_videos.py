@@ -14,9 +14,7 @@ from PIL import Image
 
 from stp.cli import main
 from stp.evaluation.videos import PLAN_RGBA, VideoError, check_video_support
-from stp.runs.config import TrainConfig
 from stp.tasks import get_task
-from stp.training.trainer import train
 
 
 @pytest.fixture(scope="module")
@@ -38,8 +36,8 @@ def _plan_pixels(frame: Image.Image) -> int:
     return int((np.abs(hue - target).max(axis=-1) < 0.12).sum())
 
 
-def test_evaluate_writes_a_gif_of_the_first_episode(rendering, tiny_config: TrainConfig, capsys):
-    run_dir = train(tiny_config, progress=False)
+def test_evaluate_writes_a_gif_of_the_first_episode(tiny_run: Path, rendering, capsys):
+    run_dir = tiny_run
     main(["evaluate", str(run_dir), "--episodes", "2", "--parallel", "2", "--video", "1",
           "--candidates", "4"])  # fmt: skip
     [gif] = (run_dir / "eval").glob("*.gif")
@@ -55,15 +53,15 @@ def test_evaluate_writes_a_gif_of_the_first_episode(rendering, tiny_config: Trai
     assert _plan_pixels(frames[-1]) == 0  # the state after the last action: no plan
 
 
-def test_more_videos_than_one_batch_is_refused(rendering, tiny_config: TrainConfig, capsys):
-    run_dir = train(tiny_config, progress=False)
+def test_more_videos_than_one_batch_is_refused(tiny_run: Path, rendering, capsys):
+    run_dir = tiny_run
     argv = ["evaluate", str(run_dir), "--episodes", "4", "--parallel", "2", "--video", "3"]
     assert "need --video <= --parallel and --episodes (2)" in one_line_error(argv, capsys)
     assert not (run_dir / "eval").exists() or not list((run_dir / "eval").iterdir())
 
 
-def test_no_rendering_backend_is_one_line_before_the_rollouts(tiny_config: TrainConfig):
-    run_dir = train(tiny_config, progress=False)
+def test_no_rendering_backend_is_one_line_before_the_rollouts(tiny_run: Path):
+    run_dir = tiny_run
     out = subprocess.run(
         [sys.executable, "-m", "stp", "evaluate", str(run_dir), "--episodes", "2", "--video", "1"],
         capture_output=True,

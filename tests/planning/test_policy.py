@@ -10,12 +10,11 @@ import pytest
 import stp
 from stp.evaluation.evaluate import evaluate_run
 from stp.planning.config import PlannerConfig
-from stp.training.trainer import train
 
 
 @pytest.fixture
-def run_dir(tiny_config):
-    return train(tiny_config, progress=False)
+def run_dir(tiny_run):
+    return tiny_run
 
 
 def test_own_loop_plays_the_same_episode_as_stp_evaluate(run_dir):

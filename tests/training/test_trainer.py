@@ -101,8 +101,8 @@ def test_resume_after_kill_matches_an_uninterrupted_run(tiny_config: TrainConfig
         assert torch.equal(new_state[name], tensor), name
 
 
-def test_checkpoint_of_another_task_or_shape_is_refused(tiny_config: TrainConfig):
-    run_dir = train(tiny_config, progress=False)
+def test_checkpoint_of_another_task_or_shape_is_refused(tiny_run: Path):
+    run_dir = tiny_run
     paths = RunPaths(run_dir)
     payload = load_checkpoint(paths.last)
     payload["meta"]["horizon"] = 99
@@ -208,8 +208,8 @@ def test_position_weight_defaults_to_the_tasks_under_the_cpu_preset(tiny_config:
     assert weight("maze2d-umaze") == weight("hopper-medium") == 1.0
 
 
-def test_a_checkpoint_without_the_facts_planning_needs_is_refused(tiny_config: TrainConfig):
-    run_dir = train(tiny_config, progress=False)
+def test_a_checkpoint_without_the_facts_planning_needs_is_refused(tiny_run: Path):
+    run_dir = tiny_run
     paths = RunPaths(run_dir)
     payload = torch.load(paths.last, weights_only=False)
     del payload["meta"]["min_trained_step"]
