@@ -25,12 +25,15 @@ VENV_BIN = Path(sys.executable).parent
 # Survivors that cannot be told apart from the original on this machine, by pattern of
 # the mutated line (as `mutmut show` prints it) and why.
 EQUIVALENT = {
-    r"device=None|device = None|, \)$|_tensors\(None\)|map_location=None": (
+    r"device=None|device = None|, \)$|_tensors\(None\)|map_location=None|generator=generator, \)|"
+    r"torch\.arange\((batch|n), \)|as_tensor\(self\.(mean|std), \)|\.to\(None\)|"
+    r"torch\.load\(path, weights_only=True\)": (
         "the device argument dropped or None: the CPU default, the same device on a "
         "CPU-only machine (tests/test_gpu.py checks the device on a GPU)"
     ),
     r"dtype=None|astype\(None\)|asarray\(\w+, \)|np\.zeros\([\w.]+, \)|"
-    r"arange\(1, levels \+ 1, device=device\)|as_tensor\(action_(low|high), device": (
+    r"arange\(1, levels \+ 1, device=device\)|as_tensor\(action_(low|high), device|"
+    r"as_tensor\(rows, device": (
         "dtype dropped or None: NumPy's and torch's defaults are float64 / float32 (int64 "
         "for integer lists), the dtypes asked for; action bounds of float64 clamp float32 "
         "actions to the same values, which are returned as float64 anyway"
@@ -56,6 +59,14 @@ EQUIVALENT = {
         "the float32 tolerance's own boundary: a distance of exactly radius + 1e-3"
     ),
     r"std <= 1e-3": "the constant-dimension floor's own boundary: a std of exactly 1e-3",
+    r"_id_shared = None": (
+        "the shared inverse-dynamics states moved on their own: on one device `.to()` "
+        "returns the same tensor, so they stay shared (a GPU would hold a second copy)"
+    ),
+    r"groups >= 1:": (
+        "chunking one environment's plans: a chunk is whole environments, so it is one call"
+    ),
+    r"while len\(self\.generators\) <= n:": ("one spare noise generator, never drawn from"),
     r"1025|2\*\*17|2 \* 16|4 \* 1024|3 \* 1025|3 / 1024|3 \* 1024 / len|- 1024 for|- 2\*\*16": (
         "a margin of the checkpoint size estimate: the estimate stays between the file's "
         "size and 1.04 x it for the cpu preset's maze and AntMaze networks "

@@ -2,6 +2,8 @@
 
 from __future__ import annotations
 
+import dataclasses
+
 import numpy as np
 import pytest
 import torch
@@ -212,11 +214,10 @@ def test_a_step_on_the_radius_is_inside_the_goal() -> None:
 
 
 def test_cut_paths_keep_their_source_and_carry_no_terminals() -> None:
-    x = np.arange(-3, 0.01, 0.5)
-    episodes = stream(x)
+    episodes = dataclasses.replace(stream(np.arange(-3, 0.01, 0.5)), source="maze.hdf5")
     paths = goal_directed_paths(episodes, GOAL, 0.5, max_path_length=2, continuous=True)
     assert paths.lengths.tolist() == [2]  # the shortest allowed path
-    assert paths.source == episodes.source == "<memory>"
+    assert paths.source == "maze.hdf5"
     assert paths.terminals.dtype == bool and not paths.terminals.any()
     assert paths.lengths.dtype == np.int64 and paths.starts.dtype == np.int64
 

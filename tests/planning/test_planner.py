@@ -476,26 +476,155 @@ def test_planning_a_subset_of_rows_matches_planning_them_all(use_warm_start):
 
 
 @pytest.mark.parametrize(
-    "steps,warm_start,conditioned,noted",
+    "steps,warm_start,conditioned,note",
     [
-        (50, True, True, True),  # d = 0.7 / 50 = 0.014 < 2 / 128
-        (50, False, True, False),  # d = 1 / 50 = 0.02: trained
-        (64, False, True, False),  # d = 1 / 64, the smallest trained step itself
-        (50, True, False, False),  # flow matching: every step is d = 0 anyway
+        (50, True, True, "K=50 takes steps of d=0.014"),  # 0.7 / 50 < 1 / 64
+        (100, False, True, "K=100 takes steps of d=0.01"),  # 1 / 100 < 1 / 64
+        (50, False, True, None),  # d = 1 / 50 = 0.02: trained
+        (64, False, True, None),  # d = 1 / 64, the smallest trained step itself
+        (50, True, False, None),  # flow matching: every step is d = 0 anyway
     ],
 )
 def test_steps_below_the_trained_ones_are_noted_once(
-    capsys, steps: int, warm_start: bool, conditioned: bool, noted: bool
+    capsys, steps: int, warm_start: bool, conditioned: bool, note: str | None
 ):
     run = dataclasses.replace(make_run(), step_conditioned=conditioned, min_trained_step=1 / 64)
     config = PlannerConfig(sampling_steps=steps, candidates=2, warm_start=warm_start)
     STPPlanner(run, config, -np.ones(ACT), np.ones(ACT))
     err = capsys.readouterr().err
-    if noted:
-        assert err == (
-            "note: K=50 takes steps of d=0.014, below the smallest step size this run was "
-            "trained on (0.01562); those steps are taken as flow-matching (d = 0) Euler "
-            "steps\n"
-        )
-    else:
+    if note is None:
         assert err == ""
+    else:
+        assert err == (
+            f"note: {note}, below the smallest step size this run was trained on "
+            "(0.01562); those steps are taken as flow-matching (d = 0) Euler steps\n"
+        )
+
+
+# --- sampler: messages, chunks, step sizes ---------------------------------------------
+
+
+def test_sample_plans_refusals_are_exact():
+    with pytest.raises(ValueError) as error:
+        sample_plans(RecordingModel(), torch.zeros(1, 2), torch.zeros(1, 3, 2), 0)
+    assert str(error.value) == "sampling steps K must be >= 1, got 0"
+    with pytest.raises(ValueError) as error:
+        sample_plans(RecordingModel(), torch.zeros(2, 2), torch.zeros(5, 3, 2), 1)
+    assert str(error.value) == "5 plans do not split into 2 states"
+
+
+@pytest.mark.parametrize(
+    "groups,per_group,chunk_size,calls_per_step",
+    [
+        (2, 300, 512, 2),  # 600 plans: one environment's 300 per call
+        (3, 171, None, 2),  # 513 plans, just over the default 512: 2 + 1 environments
+        (3, 170, None, 1),  # 510 plans: one call
+        (1, 600, 512, 1),  # one environment's candidates are never split
+    ],
+)
+def test_large_batches_are_sampled_in_chunks_of_whole_environments(
+    groups, per_group, chunk_size, calls_per_step
+):
+    model = RecordingModel()
+    options = {} if chunk_size is None else {"chunk_size": chunk_size}
+    state = torch.arange(groups * 2.0).view(groups, 2)
+    plans = sample_plans(model, state, torch.zeros(groups * per_group, 3, 2), 2, **options)
+    assert len(model.calls) == 2 * calls_per_step
+    torch.testing.assert_close(plans[:, 0], state.repeat_interleave(per_group, dim=0))
+
+
+def test_chunks_keep_the_smallest_trained_step():
+    model = RecordingModel()
+    state, x_start = torch.zeros(2, 2), torch.zeros(600, 3, 2)
+    sample_plans(model, state, x_start, 100, chunk_size=512, min_trained_step=1 / 64)
+    assert len(model.calls) == 200 and all(float(d.max()) == 0.0 for _, d in model.calls)
+
+
+def test_a_step_of_exactly_the_smallest_trained_size_is_asked_as_itself():
+    model = RecordingModel()
+    sample_plans(model, torch.zeros(2, 3), torch.zeros(2, 5, 3), 64, min_trained_step=1 / 64)
+    assert all(float(d[0]) == 1 / 64 for _, d in model.calls)
+
+
+class VelocityOnly(RecordingModel):
+    """A plain callable that happens to have a `velocity` attribute but no `condition`."""
+
+    velocity = "not the DiT's"
+
+
+def test_only_a_model_with_both_condition_and_velocity_is_called_grouped():
+    model = VelocityOnly()
+    sample_plans(model, torch.zeros(2, 3), torch.zeros(4, 5, 3), 2)
+    assert len(model.calls) == 2 and model.calls[0][0].shape == (4,)  # one t per plan
+
+
+def test_warm_start_defaults_to_the_papers_signal_level():
+    g = torch.Generator().manual_seed(0)
+    prev, noise = torch.randn(3, 5, 2, generator=g), torch.randn(3, 5, 2, generator=g)
+    torch.testing.assert_close(warm_start(prev, noise), 0.7 * noise + 0.3 * prev)
+
+
+# --- planner: bookkeeping, bounds, the options it passes on ------------------------------
+
+
+def test_the_first_partial_act_after_a_reset_is_refused():
+    planner = STPPlanner(make_run(), PlannerConfig(candidates=2), -np.ones(ACT), np.ones(ACT))
+    with pytest.raises(ValueError) as error:
+        planner.act(np.zeros((1, OBS), np.float32), rows=np.array([0]))
+    assert str(error.value) == "the first act() after a reset must plan every environment"
+
+
+def test_warm_start_level_and_smallest_step_are_passed_on(monkeypatch):
+    levels = []
+
+    def recording_warm_start(previous, noise, t_start=0.3):
+        levels.append(t_start)
+        return warm_start(previous, noise, t_start)
+
+    monkeypatch.setattr(planner_module, "warm_start", recording_warm_start)
+    planner, sampler, run = wall_case_planner(monkeypatch, True, warm_start_t=0.5)
+    run.min_trained_step = 0.2
+    planner.act(np.repeat(START, 2, axis=0))
+    planner.act(np.repeat(START, 2, axis=0))
+    first, second = sampler.calls
+    assert first["min_trained_step"] == second["min_trained_step"] == 0.2
+    assert (first["t_start"], second["t_start"]) == (0.0, 0.5)
+    assert levels == [0.5]
+
+
+def test_counts_of_decisions_without_a_feasible_candidate(monkeypatch):
+    planner, _, _ = wall_case_planner(monkeypatch, True)
+    step = planner.act(np.repeat(START, 2, axis=0))  # each env has one feasible plan
+    assert (planner.decisions, planner.decisions_without_feasible) == (2, 0)
+    assert step.feasible.tolist() == [[False, True], [True, False]]
+    assert step.candidate_scores.dtype == torch.float32  # the penalty keeps the critic's dtype
+    assert step.candidate_scores.dtype == torch.float32  # the penalty keeps the critic's dtype
+    monkeypatch.setattr(planner_module, "feasibility_penalty", lambda *a: np.ones((2, 2)))
+    planner.act(np.repeat(START, 2, axis=0))  # now none is
+    assert (planner.decisions, planner.decisions_without_feasible) == (4, 2)
+
+
+def test_without_the_wall_penalty_no_feasibility_is_reported(monkeypatch):
+    planner, _, _ = wall_case_planner(monkeypatch, False)
+    step = planner.act(np.repeat(START, 2, axis=0))
+    assert step.feasible is None and planner.decisions == 0
+    assert step.candidate_scores.dtype == torch.float32
+
+
+class FixedActions(nn.Module):
+    def __init__(self, actions: torch.Tensor):
+        super().__init__()
+        self.actions = actions
+
+    def forward(self, state, next_state):
+        return self.actions
+
+
+def test_actions_are_clamped_to_both_bounds(monkeypatch):
+    planner, _, run = wall_case_planner(monkeypatch, False)
+    planner.action_low = torch.tensor([-0.5, -0.5])
+    planner.action_high = torch.tensor([0.5, 0.5])
+    run.networks.inverse_dynamics = FixedActions(torch.tensor([[-9.0, 9.0], [9.0, -9.0]]))
+    actions = planner.act(np.repeat(START, 2, axis=0)).actions
+    np.testing.assert_array_equal(actions, [[-0.5, 0.5], [0.5, -0.5]])
+    assert actions.dtype == np.float64

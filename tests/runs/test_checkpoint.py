@@ -152,6 +152,20 @@ def test_loading_refuses_what_is_not_this_stps_checkpoint(tmp_path: Path):
         == f"{garbage}: not a readable stp checkpoint (truncated, or not a torch file)"
     )
 
+    empty, truncated = tmp_path / "empty.pt", tmp_path / "truncated.pt"
+    empty.write_bytes(b"")
+    torch.save({"meta": _meta()}, truncated)
+    truncated.write_bytes(truncated.read_bytes()[:100])
+    with pytest.raises(CheckpointError) as error:
+        load_checkpoint(empty)
+    assert str(error.value) == f"{empty}: not a readable stp checkpoint (EOFError)"
+    with pytest.raises(CheckpointError) as error:
+        load_checkpoint(truncated)
+    assert str(error.value).startswith(
+        f"{truncated}: not a readable stp checkpoint (PytorchStreamReader failed reading zip"
+    )
+    assert "\n" not in str(error.value)
+
     # A pickled Python object is never built: loading a file must not run its code.
     code = tmp_path / "code.pt"
     torch.save({"meta": _meta(), "hook": _RunsCodeWhenLoaded(tmp_path / "ran")}, code)
