@@ -602,6 +602,8 @@ def test_counts_of_decisions_without_a_feasible_candidate(monkeypatch):
     monkeypatch.setattr(planner_module, "feasibility_penalty", lambda *a: np.ones((2, 2)))
     planner.act(np.repeat(START, 2, axis=0))  # now none is
     assert (planner.decisions, planner.decisions_without_feasible) == (4, 2)
+    planner.act(np.repeat(START, 2, axis=0))
+    assert (planner.decisions, planner.decisions_without_feasible) == (6, 4)
 
 
 def test_without_the_wall_penalty_no_feasibility_is_reported(monkeypatch):
@@ -622,8 +624,7 @@ class FixedActions(nn.Module):
 
 def test_actions_are_clamped_to_both_bounds(monkeypatch):
     planner, _, run = wall_case_planner(monkeypatch, False)
-    planner.action_low = torch.tensor([-0.5, -0.5])
-    planner.action_high = torch.tensor([0.5, 0.5])
+    planner = STPPlanner(run, planner.config, np.full(ACT, -0.5), np.full(ACT, 0.5))
     run.networks.inverse_dynamics = FixedActions(torch.tensor([[-9.0, 9.0], [9.0, -9.0]]))
     actions = planner.act(np.repeat(START, 2, axis=0)).actions
     np.testing.assert_array_equal(actions, [[-0.5, 0.5], [0.5, -0.5]])
