@@ -38,7 +38,8 @@ class TaskSpec:
     d4rl_name: str  # D4RL dataset name (file <name>.hdf5 under ~/.d4rl/datasets)
     minari_id: str | None  # Minari dataset id, when Minari hosts this dataset
     # how `stp data generate` collects its data: "waypoints" (maze2d), "sac" (locomotion),
-    # "ant-waypoints" (antmaze), None (only users' files)
+    # "ant-waypoints" (antmaze), "kitchen-scripts" (scripted Franka controllers, not
+    # D4RL's human demonstrations), None (only users' files)
     collector: str | None
     # D4RL's download URL; D4RL caches the file under its last part (see data/paths.py).
     d4rl_url: str | None = None
@@ -300,7 +301,8 @@ def _kitchen_tasks() -> list[TaskSpec]:
                 ref_max_score=4.0,
                 d4rl_name=f"kitchen-{kind}-v0",
                 minari_id=f"D4RL/kitchen/{kind}-v2",
-                collector=None,  # human demonstrations: read D4RL's or Minari's data
+                # D4RL's are human demonstrations; stp generates scripted ones instead
+                collector="kitchen-scripts",
                 d4rl_url=f"{D4RL_URL}/kitchen/{d4rl_file}",
                 # The four targets; envs/kitchen.py adds D4RL's episode rules.
                 env_kwargs={"tasks_to_complete": kitchen_goal},

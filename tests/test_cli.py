@@ -31,7 +31,7 @@ def test_tasks_prints_the_registry(capsys):
     "argv, message",
     [
         (["data", "generate", "maze2d-nowhere"], "unknown task 'maze2d-nowhere'"),
-        (["data", "generate", "kitchen-mixed"], "maze2d, antmaze and locomotion"),
+        (["data", "generate", "pen-expert"], "maze2d, antmaze, locomotion and kitchen"),
         (["evaluate", "/nonexistent/run"], "not a run directory"),
         (["evaluate", "/nonexistent/run", "--device", "tpu"], "unknown --device 'tpu'"),
         (["train", "maze2d-umaze", "--device", "cpu", "--bf16"], "--bf16 is offered on CUDA"),

@@ -1,5 +1,6 @@
 """Generate a task's dataset the way D4RL made its own: maze2d's waypoint controller,
-locomotion's SAC behaviour policies, AntMaze's BFS waypoints and SAC ant.
+locomotion's SAC behaviour policies, AntMaze's BFS waypoints and SAC ant; Kitchen's
+with scripted controllers where D4RL had human demonstrations.
 
 Every default size is D4RL's, resolved once in `generated_file`; files are written
 atomically, and a folder without room is refused before the work.
@@ -27,6 +28,8 @@ if TYPE_CHECKING:
 D4RL_MAZE2D_STEPS = {"umaze": 1_000_000, "medium": 2_000_000, "large": 4_000_000}
 D4RL_MEDIUM_STEPS = 1_000_000  # D4RL's locomotion "medium" datasets
 D4RL_ANTMAZE_STEPS = 1_000_000  # every D4RL antmaze-v2 dataset
+D4RL_KITCHEN_STEPS = 137_000  # about the size of D4RL's kitchen-mixed and kitchen-partial
+COLLECTORS = ("waypoints", "sac", "ant-waypoints", "kitchen-scripts")
 
 
 def is_replay_task(task: TaskSpec) -> bool:
@@ -41,6 +44,8 @@ def default_num_transitions(task: TaskSpec) -> int | None:
         return None if is_replay_task(task) else D4RL_MEDIUM_STEPS
     if task.collector == "ant-waypoints":
         return D4RL_ANTMAZE_STEPS
+    if task.collector == "kitchen-scripts":
+        return D4RL_KITCHEN_STEPS
     raise DatasetError(f"{task.name}: stp cannot generate its data; {read_instead(task)}")
 
 
@@ -111,12 +116,10 @@ def generate_dataset(
             f"{task.name} trains on its own Minari dataset, so there is nothing to "
             f"generate; run `stp train {task.name}`"
         )
-    if task.collector not in ("sac", "ant-waypoints", "waypoints") or (
-        task.collector == "waypoints" and task.maze is None
-    ):
+    if task.collector not in COLLECTORS or (task.collector == "waypoints" and task.maze is None):
         raise DatasetError(
-            f"{task.name}: `stp data generate` supports the maze2d, antmaze and locomotion "
-            "tasks only; "
+            f"{task.name}: `stp data generate` supports the maze2d, antmaze, locomotion and "
+            "kitchen tasks only; "
             "for other tasks pass a D4RL .hdf5 with --data.path or use --data.source minari"
         )
     if is_replay_task(task) and num_transitions is not None:
@@ -132,6 +135,8 @@ def generate_dataset(
     assert n is not None
     if task.collector == "ant-waypoints":
         return _generate_antmaze(task, n, path, seed, data_dir, progress, ant_policy, train_ant)
+    if task.collector == "kitchen-scripts":
+        return _generate_kitchen(task, n, path, seed, progress)
     from stp.data.generate.maze import generate_maze2d
     from stp.envs.maze import MAZE_LAYOUTS
 
@@ -245,5 +250,27 @@ def _generate_antmaze(
         "generator": f"stp BFS waypoints + SAC ant {policy_path.name} (D4RL antmaze)",
         "environment": "d4rl",  # recorded in D4RL's AntMaze (stp.envs.antmaze)
         "behaviour_success": success,  # share of episodes reaching their commanded goal
+    }
+    return write_d4rl(path, arrays, attrs)
+
+
+def _generate_kitchen(
+    task: TaskSpec, num_transitions: int, path: Path, seed: int, progress: bool
+) -> Path:
+    """Collect with the scripted subtask controllers (data/generate/kitchen.py)."""
+    from stp.data.generate.kitchen import collect_kitchen
+    from stp.data.kitchen import kitchen_targets
+
+    kind = task.name.removeprefix("kitchen-")
+    arrays, collection = collect_kitchen(
+        kitchen_targets(task), kind, num_transitions, seed, progress=progress
+    )
+    attrs = {
+        "task": task.name,
+        "seed": seed,
+        "generator": f"stp scripted Franka controllers (D4RL kitchen-{kind} composition)",
+        # said plainly in the file: D4RL's kitchen data are human demonstrations
+        "note": "scripted demonstrations, not D4RL's human demonstrations",
+        "collection": json.dumps(collection.summary()),
     }
     return write_d4rl(path, arrays, attrs)

@@ -96,13 +96,17 @@ def test_missing_data_names_the_file_and_the_command_that_fetches_it(tmp_path, m
             "minari download D4RL/kitchen/mixed-v2",
         ),
         ("--data.source", "generated"): (
-            "kitchen-mixed: stp cannot generate its data",
-            "--data.source minari (D4RL/kitchen/mixed-v2)",
+            f"{tmp_path / 'data' / 'kitchen-mixed-n137000-seed0.hdf5'}: not generated yet",
+            f"stp data generate kitchen-mixed --num-transitions 137000 --seed 0 "
+            f"--data-dir {tmp_path / 'data'}",
         ),
     }
     for option, parts in expected.items():
         with pytest.raises(SystemExit):
-            main(["train", "kitchen-mixed", *option, "--run-dir", str(tmp_path / "run")])
+            main(
+                ["train", "kitchen-mixed", *option, "--run-dir", str(tmp_path / "run")]
+                + ["--data.data-dir", str(tmp_path / "data")]
+            )
         err = capsys.readouterr().err.strip()
         assert len(err.splitlines()) == 1 and all(part in err for part in parts), err
 

@@ -142,7 +142,8 @@ def collect_kitchen(
     collected = 0
     bar = tqdm(total=num_transitions, desc=f"kitchen-{kind}", disable=not progress)
     while collected < num_transitions:
-        states, actions = run_episode(env, kind, targets, rng, record)
+        plan = episode_plan(kind, targets, rng)
+        states, actions = run_episode(env, plan, rng, record)
         if kind == "mixed":  # drop the rows from the first all-targets state on
             full = np.flatnonzero(satisfied_task_count(states, targets) >= len(targets))
             if len(full):
@@ -174,16 +175,11 @@ def collect_kitchen(
 
 
 def run_episode(
-    env: gym.Env,
-    kind: str,
-    targets: list[str],
-    rng: np.random.Generator,
-    record: KitchenCollection,
+    env: gym.Env, plan: list[str], rng: np.random.Generator, record: KitchenCollection
 ) -> tuple[np.ndarray, np.ndarray]:
-    """One scripted episode: its states (T, 30), as observed before each action, and
-    its actions (T, 9); `record` gets its plan, completions and per-subtask counts."""
+    """One scripted episode doing `plan`: its states (T, 30), as observed before each
+    action, and its actions (T, 9); `record` gets its completions and per-subtask counts."""
     observation, _ = env.reset(seed=int(rng.integers(2**31)))
-    plan = episode_plan(kind, targets, rng)
     noise = rng.uniform(*ACTION_NOISE)
     controller = CartesianController(env.model, env.data, env.robot_env.frame_skip)
     scripts = SubtaskScripts(env.model, env.data, controller)
