@@ -27,7 +27,7 @@ import mujoco
 import numpy as np
 
 from stp.envs.kitchen import BONUS_THRESH, OBS_ELEMENT_GOALS, OBS_ELEMENT_INDICES
-from stp.envs.kitchen_controller import CartesianController, rotation_about
+from stp.envs.kitchen_controller import FINGER_JOINTS, CartesianController, rotation_about
 
 SUBTASKS = (
     "bottom burner",
@@ -42,6 +42,7 @@ MAX_ATTEMPTS = 2  # tries per subtask; a subtask still undone after them is give
 OPEN, CLOSED = 1.0, -1.0  # finger actions
 FINGER_REACH = 0.03  # m from the end-effector site to the middle of the finger pads
 SLIP_DISTANCE = 0.04  # m between the hand and its grip point that means it let go
+SHUT_FINGERS = 0.01  # m of finger opening, both fingers, below which nothing is held
 SUCCESS_MARGIN = 0.7  # a script drives its object to 70% of FrankaKitchen's threshold
 
 # A script is a generator of actions that returns whether its subtask is done.
@@ -74,6 +75,7 @@ class JointSubtask:
 # the same to the hand at any door angle, so the hand keeps its orientation on them.
 KNOB_CONTACT = (0.0, -0.045, 0.0)
 BAR_CONTACT = (0.0, -FINGER_REACH, 0.0)
+DEEP_BAR_CONTACT = (0.0, -0.012, 0.0)  # a door's bar near the fingers' roots
 JOINT_SUBTASKS = {
     s.task: s
     for s in (
@@ -81,13 +83,14 @@ JOINT_SUBTASKS = {
                      lead=0.5, drive_steps=70, twist=True),
         JointSubtask("top burner", "knob_Joint_4", "knob4_site", KNOB_CONTACT, goal=-1.0,
                      lead=0.5, drive_steps=70, twist=True),
-        JointSubtask("light switch", "light_switch", "light_site", (0.045, -0.03, 0.0),
-                     goal=-0.7, lead=0.4, drive_steps=60, grasp=False),
+        JointSubtask("light switch", "light_switch", "light_site", (0.05, -0.03, 0.0),
+                     goal=-0.7, lead=0.4, drive_steps=60, approach=(0.03, -0.08, 0.0),
+                     grasp=False),
         JointSubtask("slide cabinet", "slide_cabinet", "slide_site", BAR_CONTACT, goal=0.3,
                      lead=0.06, drive_steps=60),
-        JointSubtask("hinge cabinet", "right_hinge_cabinet", "hinge_site2", BAR_CONTACT,
+        JointSubtask("hinge cabinet", "right_hinge_cabinet", "hinge_site2", DEEP_BAR_CONTACT,
                      goal=1.5, lead=0.05, drive_steps=110),
-        JointSubtask("microwave", "microwave", "microhandle_site", (0.0, -0.012, 0.0),
+        JointSubtask("microwave", "microwave", "microhandle_site", DEEP_BAR_CONTACT,
                      goal=-0.8, lead=0.05, drive_steps=80, twist=True),
     )
 }  # fmt: skip
@@ -133,9 +136,9 @@ class SubtaskScripts:
 
     def __init__(self, model: Any, data: Any, controller: CartesianController):
         self.model, self.data, self.controller = model, data, controller
-        self.home_rotation = controller.pose()[
-            1
-        ]  # the hand's orientation at reset: into the kitchen
+        # the hand's orientation at reset: pointing into the kitchen
+        self.home_rotation = controller.pose()[1]
+        self._fingers = [self._joint(name)[1] for name in FINGER_JOINTS]
 
     def script(self, task: str, variation: SubtaskVariation) -> Script:
         if task == "kettle":
@@ -147,6 +150,10 @@ class SubtaskScripts:
     # -- primitives ------------------------------------------------------------------
     def done(self, task: str) -> bool:
         return task_distance(self.data.qpos, task) < SUCCESS_MARGIN * BONUS_THRESH
+
+    def fingers_shut(self) -> bool:
+        """Whether the fingers closed on nothing (a grip that let go)."""
+        return float(self.data.qpos[self._fingers].sum()) < SHUT_FINGERS
 
     def move(
         self,
@@ -212,7 +219,8 @@ class SubtaskScripts:
             frame_position = self.data.xpos[body]
             frame_rotation = self.data.xmat[body].reshape(3, 3)
             grip = frame_position + frame_rotation @ local_position
-            if np.linalg.norm(self.controller.pose()[0] - grip) > SLIP_DISTANCE:
+            lost = np.linalg.norm(self.controller.pose()[0] - grip) > SLIP_DISTANCE
+            if lost or (spec.grasp and self.fingers_shut()):
                 break  # the hand lost the handle: this attempt failed
             turned = frame_rotation @ local_rotation if spec.twist else rotation
             if hinge:
@@ -238,7 +246,7 @@ class SubtaskScripts:
         # fingers closing vertically on the handle, a bar along x on the kettle's top
         rotation = rotation_about(self.home_rotation[:, 2], -np.pi / 2) @ self.home_rotation
         handle = self._site("kettle_site")
-        contact = handle + np.array([0.0, -0.025, 0.0]) + variation.grasp_jitter
+        contact = handle + np.array([0.0, -0.005, 0.0]) + variation.grasp_jitter
         approach = contact + np.array([0.0, -0.1, 0.02]) + variation.approach_jitter
         yield from self.move(approach, rotation, OPEN, fast, 0.02, 40)
         if not (yield from self.move(contact, rotation, OPEN, 0.5 * fast, 0.012, 25)):
