@@ -41,6 +41,7 @@ SUBTASKS = (
 MAX_ATTEMPTS = 2  # tries per subtask; a subtask still undone after them is given up
 OPEN, CLOSED = 1.0, -1.0  # finger actions
 FINGER_REACH = 0.03  # m from the end-effector site to the middle of the finger pads
+TRANSIT_STEPS = 60  # steps to the approach point (from anywhere in the kitchen)
 SLIP_DISTANCE = 0.04  # m between the hand and its grip point that means it let go
 SHUT_FINGERS = 0.01  # m of finger opening, both fingers, below which nothing is held
 SUCCESS_MARGIN = 0.7  # a script drives its object to 70% of FrankaKitchen's threshold
@@ -196,12 +197,11 @@ class SubtaskScripts:
         rotation = self.home_rotation
         fast = variation.max_step
         # the approach point, then in to the contact point at half speed
-        yield from self.move(approach, rotation, OPEN if spec.grasp else CLOSED, fast, 0.02, 40)
-        reached = yield from self.move(
-            contact, rotation, OPEN if spec.grasp else CLOSED, 0.5 * fast, 0.012, 25
-        )
-        if not reached:
-            return self.done(spec.task)
+        fingers = OPEN if spec.grasp else CLOSED
+        if not (yield from self.move(approach, rotation, fingers, fast, 0.02, TRANSIT_STEPS)):
+            return False  # (a retry starts from wherever the hand got to)
+        if not (yield from self.move(contact, rotation, fingers, 0.5 * fast, 0.012, 25)):
+            return False
         gripper = CLOSED
         if spec.grasp:
             yield from self.hold(contact, rotation, CLOSED, 6)
@@ -248,9 +248,10 @@ class SubtaskScripts:
         handle = self._site("kettle_site")
         contact = handle + np.array([0.0, -0.005, 0.0]) + variation.grasp_jitter
         approach = contact + np.array([0.0, -0.1, 0.02]) + variation.approach_jitter
-        yield from self.move(approach, rotation, OPEN, fast, 0.02, 40)
+        if not (yield from self.move(approach, rotation, OPEN, fast, 0.02, TRANSIT_STEPS)):
+            return False
         if not (yield from self.move(contact, rotation, OPEN, 0.5 * fast, 0.012, 25)):
-            return self.done("kettle")
+            return False
         yield from self.hold(contact, rotation, CLOSED, 4)
         lifted = contact + np.array([0.0, 0.0, KETTLE_LIFT])
         yield from self.move(lifted, rotation, CLOSED, 0.6 * fast, 0.015, 15)
