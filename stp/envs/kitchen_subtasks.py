@@ -11,10 +11,11 @@ the top-left burner, set it down, let go.
 
 Every waypoint comes from the model: sites (`knob2_site`, `microhandle_site`, ...),
 joint anchors and axes (`data.xanchor`, `data.xaxis`), body frames. Each script judges its
-own success by FrankaKitchen's rule (its qpos elements within 0.3 of the goal), fails
-when its step bound runs out, and retries from its approach point up to
-`MAX_ATTEMPTS` times. Per attempt, `SubtaskVariation` draws speeds, approach and grasp
-offsets, so no two episodes move alike.
+own success by FrankaKitchen's rule (its qpos elements within 0.3 of the goal) and fails
+when it loses its grip, misses its approach point or runs past its step bound; the
+collection then retries it from wherever the hand is, up to `MAX_ATTEMPTS` times. Per
+attempt, `SubtaskVariation` draws speeds, approach and grasp offsets, so no two
+episodes move alike.
 """
 
 from __future__ import annotations
@@ -39,6 +40,18 @@ SUBTASKS = (
     "kettle",
 )
 MAX_ATTEMPTS = 2  # tries per subtask; a subtask still undone after them is given up
+# Steps one attempt may take, transit from anywhere in the kitchen included; an attempt
+# past its bound has failed. Measured from reset without noise: 70, 72, 36, 61, 122, 88,
+# 44 steps; the bounds leave room for noise and longer transits.
+STEP_BOUNDS = {
+    "bottom burner": 100,
+    "top burner": 100,
+    "light switch": 70,
+    "slide cabinet": 90,
+    "hinge cabinet": 160,
+    "microwave": 140,
+    "kettle": 90,
+}
 OPEN, CLOSED = 1.0, -1.0  # finger actions
 FINGER_REACH = 0.03  # m from the end-effector site to the middle of the finger pads
 TRANSIT_STEPS = 60  # steps to the approach point (from anywhere in the kitchen)
@@ -95,7 +108,6 @@ JOINT_SUBTASKS = {
                      goal=-0.8, lead=0.05, drive_steps=80, twist=True),
     )
 }  # fmt: skip
-KETTLE_STEP_BOUND = 100
 KETTLE_LIFT = 0.06  # m above its resting height while carried
 KETTLE_PLACE_Y = 0.64  # where it is set down: within reach of the goal, short of the knobs
 
@@ -121,6 +133,18 @@ class SubtaskVariation:
         return cls(0.06, np.zeros(3), np.zeros(3))
 
 
+def bounded(script: Script, bound: int) -> Script:
+    """`script`, stopped as a failure after `bound` actions."""
+    for _ in range(bound):
+        try:
+            action = next(script)
+        except StopIteration as finished:
+            return bool(finished.value)
+        yield action
+    script.close()
+    return False
+
+
 def task_distance(qpos: np.ndarray, task: str) -> float:
     """How far `task`'s qpos elements are from FrankaKitchen's goal for it."""
     return float(np.linalg.norm(qpos[OBS_ELEMENT_INDICES[task]] - OBS_ELEMENT_GOALS[task]))
@@ -142,11 +166,14 @@ class SubtaskScripts:
         self._fingers = [self._joint(name)[1] for name in FINGER_JOINTS]
 
     def script(self, task: str, variation: SubtaskVariation) -> Script:
+        """One attempt at `task`, given up after its `STEP_BOUNDS` steps."""
         if task == "kettle":
-            return self._kettle(variation)
-        if task not in JOINT_SUBTASKS:
+            script = self._kettle(variation)
+        elif task in JOINT_SUBTASKS:
+            script = self._joint_subtask(JOINT_SUBTASKS[task], variation)
+        else:
             raise ValueError(f"unknown kitchen subtask {task!r}; known: {', '.join(SUBTASKS)}")
-        return self._joint_subtask(JOINT_SUBTASKS[task], variation)
+        return bounded(script, STEP_BOUNDS[task])
 
     # -- primitives ------------------------------------------------------------------
     def done(self, task: str) -> bool:
