@@ -54,8 +54,18 @@ STEP_BOUNDS = {
 }
 OPEN, CLOSED = 1.0, -1.0  # finger actions
 FINGER_REACH = 0.03  # m from the end-effector site to the middle of the finger pads
+BACK_OFF = np.array([0.0, -0.08, 0.02])  # m the open hand withdraws after a subtask
+# set down under the knobs and the light switch, the kettle is left further: a hand that
+# rose from 8 cm off it hit knob 2 or the switch on its way (measured: the light switch
+# failed 3 of 6 times after the microwave and the kettle)
+KETTLE_BACK_OFF = np.array([0.0, -0.15, 0.02])
 TRANSIT_STEPS = 60  # steps to the approach point (from anywhere in the kitchen)
 SLIP_DISTANCE = 0.04  # m between the hand and its grip point that means it let go
+# A drive whose joint moved less than this share of its lead over STALL_STEPS steps is
+# stuck (the arm at its reach, the grip slipping): it stops rather than wait out its
+# bound, measured on the microwave, whose door stalls near -0.5 rad.
+STALL_STEPS = 10
+STALL_MOTION = 0.1
 SHUT_FINGERS = 0.01  # m of finger opening, both fingers, below which nothing is held
 SUCCESS_MARGIN = 0.7  # a script drives its object to 70% of FrankaKitchen's threshold
 
@@ -176,7 +186,12 @@ class SubtaskScripts:
         return bounded(script, STEP_BOUNDS[task])
 
     # -- primitives ------------------------------------------------------------------
+    def succeeded(self, task: str) -> bool:
+        """FrankaKitchen's verdict: `task`'s elements within its threshold of the goal."""
+        return task_distance(self.data.qpos, task) < BONUS_THRESH
+
     def done(self, task: str) -> bool:
+        """Far enough past the threshold to stop driving (noise cannot undo it)."""
         return task_distance(self.data.qpos, task) < SUCCESS_MARGIN * BONUS_THRESH
 
     def fingers_shut(self) -> bool:
@@ -226,9 +241,9 @@ class SubtaskScripts:
         # the approach point, then in to the contact point at half speed
         fingers = OPEN if spec.grasp else CLOSED
         if not (yield from self.move(approach, rotation, fingers, fast, 0.02, TRANSIT_STEPS)):
-            return False  # (a retry starts from wherever the hand got to)
+            return self.succeeded(spec.task)  # (a retry starts where the hand got to)
         if not (yield from self.move(contact, rotation, fingers, 0.5 * fast, 0.012, 25)):
-            return False
+            return self.succeeded(spec.task)
         gripper = CLOSED
         if spec.grasp:
             yield from self.hold(contact, rotation, CLOSED, 6)
@@ -238,10 +253,15 @@ class SubtaskScripts:
         hand_position, hand_rotation = self.controller.pose()
         local_position = frame_rotation.T @ (hand_position - frame_position)
         local_rotation = frame_rotation.T @ hand_rotation
+        progress = [float(self.data.qpos[address])]  # the joint's value, step by step
         for _ in range(spec.drive_steps):
-            if self.done(spec.task):
-                break
             value = float(self.data.qpos[address])
+            progress.append(value)
+            stalled = len(progress) > STALL_STEPS and abs(
+                value - progress[-STALL_STEPS]
+            ) < STALL_MOTION * abs(spec.lead)
+            if self.done(spec.task) or stalled:
+                break  # done, or stuck (a retry grips again)
             ahead = float(np.clip(spec.goal - value, -spec.lead, spec.lead))
             frame_position = self.data.xpos[body]
             frame_rotation = self.data.xmat[body].reshape(3, 3)
@@ -259,13 +279,11 @@ class SubtaskScripts:
                 target = grip + self.data.xaxis[joint] * ahead
                 target_rotation = turned
             yield self.controller.action(target, target_rotation, gripper, max_step=fast)
-        success = task_distance(self.data.qpos, spec.task) < BONUS_THRESH
-        # let go and back off along the hand's own axis
+        # let go and back off towards the robot, then judge (a door can swing back)
         here, now = self.controller.pose()
-        yield from self.hold(here, now, OPEN, 2 if spec.grasp else 0)
-        back = here - 0.08 * now[:, 2]
-        yield from self.move(back, now, OPEN, fast, 0.02, 12)
-        return success
+        yield from self.hold(here, now, OPEN, 4 if spec.grasp else 0)
+        yield from self.move(here + BACK_OFF, now, OPEN, fast, 0.02, 12)
+        return self.succeeded(spec.task)
 
     # -- the kettle ----------------------------------------------------------------------
     def _kettle(self, variation: SubtaskVariation) -> Script:
@@ -276,9 +294,9 @@ class SubtaskScripts:
         contact = handle + np.array([0.0, -0.005, 0.0]) + variation.grasp_jitter
         approach = contact + np.array([0.0, -0.1, 0.02]) + variation.approach_jitter
         if not (yield from self.move(approach, rotation, OPEN, fast, 0.02, TRANSIT_STEPS)):
-            return False
+            return self.succeeded("kettle")
         if not (yield from self.move(contact, rotation, OPEN, 0.5 * fast, 0.012, 25)):
-            return False
+            return self.succeeded("kettle")
         yield from self.hold(contact, rotation, CLOSED, 4)
         lifted = contact + np.array([0.0, 0.0, KETTLE_LIFT])
         yield from self.move(lifted, rotation, CLOSED, 0.6 * fast, 0.015, 15)
@@ -288,8 +306,7 @@ class SubtaskScripts:
         yield from self.move(carried, rotation, CLOSED, 0.6 * fast, 0.015, 30)
         placed = carried - np.array([0.0, 0.0, KETTLE_LIFT - 0.005])
         yield from self.move(placed, rotation, CLOSED, 0.5 * fast, 0.01, 15)
-        success = task_distance(self.data.qpos, "kettle") < BONUS_THRESH
         here, now = self.controller.pose()
         yield from self.hold(here, now, OPEN, 3)
-        yield from self.move(here - 0.1 * now[:, 2], now, OPEN, fast, 0.02, 12)
-        return success
+        yield from self.move(here + KETTLE_BACK_OFF, now, OPEN, fast, 0.02, 12)
+        return self.succeeded("kettle")
