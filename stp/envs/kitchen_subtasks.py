@@ -42,10 +42,10 @@ SUBTASKS = (
 MAX_ATTEMPTS = 2  # tries per subtask; a subtask still undone after them is given up
 # Steps one attempt may take, transit from anywhere in the kitchen included; an attempt
 # past its bound has failed. Measured from reset without noise: 70, 72, 36, 61, 122, 88,
-# 44 steps; the bounds leave room for noise and longer transits.
+# 44 steps; the bounds leave room for noise, longer transits and a knob's wrist half turn.
 STEP_BOUNDS = {
-    "bottom burner": 100,
-    "top burner": 100,
+    "bottom burner": 120,
+    "top burner": 120,
     "light switch": 70,
     "slide cabinet": 90,
     "hinge cabinet": 160,
@@ -60,6 +60,7 @@ BACK_OFF = np.array([0.0, -0.08, 0.02])  # m the open hand withdraws after a sub
 # failed 3 of 6 times after the microwave and the kettle)
 KETTLE_BACK_OFF = np.array([0.0, -0.15, 0.02])
 TRANSIT_STEPS = 60  # steps to the approach point (from anywhere in the kitchen)
+WRIST_MARGIN = 0.2  # rad of joint 7's range a twist keeps free
 SLIP_DISTANCE = 0.04  # m between the hand and its grip point that means it let go
 # A drive whose joint moved less than this share of its lead over STALL_STEPS steps is
 # stuck (the arm at its reach, the grip slipping): it stops rather than wait out its
@@ -236,10 +237,18 @@ class SubtaskScripts:
         hinge = int(self.model.jnt_type[joint]) == int(mujoco.mjtJoint.mjJNT_HINGE)
         contact = self._site(spec.site) + np.array(spec.contact) + variation.grasp_jitter
         approach = contact + np.array(spec.approach) + variation.approach_jitter
-        rotation = self.home_rotation
         fast = variation.max_step
-        # the approach point, then in to the contact point at half speed
+        roll = self._grip_roll(spec, joint, address) if spec.twist else 0.0
+        axis = self.home_rotation[:, 2]
+        rotation = rotation_about(axis, roll) @ self.home_rotation
+        # the approach point, then in to the contact point at half speed; a half turn is
+        # made in two quarters (one target a half turn away has no direction), the first
+        # on the way, short of the approach point
         fingers = OPEN if spec.grasp else CLOSED
+        if roll:
+            halfway = rotation_about(axis, 0.5 * roll) @ self.home_rotation
+            short = approach + np.array([0.0, -0.08, 0.0])
+            yield from self.move(short, halfway, fingers, fast, 0.05, TRANSIT_STEPS)
         if not (yield from self.move(approach, rotation, fingers, fast, 0.02, TRANSIT_STEPS)):
             return self.succeeded(spec.task)  # (a retry starts where the hand got to)
         if not (yield from self.move(contact, rotation, fingers, 0.5 * fast, 0.012, 25)):
@@ -284,6 +293,22 @@ class SubtaskScripts:
         yield from self.hold(here, now, OPEN, 4 if spec.grasp else 0)
         yield from self.move(here + BACK_OFF, now, OPEN, fast, 0.02, 12)
         return self.succeeded(spec.task)
+
+    def _grip_roll(self, spec: JointSubtask, joint: int, address: int) -> float:
+        """0, or a half turn of the hand about its axis (a two-finger grip is the same
+        turned over) where turning the wrist with the joint would take joint 7 past its
+        range: after the kettle it sits near its upper limit, and a knob gripped from
+        there could not be turned (measured: the top burner failed 6 of 6 times)."""
+        arm = self.controller.arm
+        wrist = float(self.data.qpos[arm.qpos[-1]])
+        hand_axis = self.controller.pose()[1][:, 2]
+        turn = float(self.data.xaxis[joint] @ hand_axis) * (spec.goal - self.data.qpos[address])
+        low, high = arm.low[-1] + WRIST_MARGIN, arm.high[-1] - WRIST_MARGIN
+        if wrist + turn > high:
+            return -np.pi
+        if wrist + turn < low:
+            return np.pi
+        return 0.0
 
     # -- the kettle ----------------------------------------------------------------------
     def _kettle(self, variation: SubtaskVariation) -> Script:

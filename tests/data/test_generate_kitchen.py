@@ -12,6 +12,7 @@ from user_formats import d4rl_kitchen_reward
 from stp.data.d4rl import read_d4rl_arrays
 from stp.data.generate.kitchen import (
     PARTIAL_TARGET_SHARE,
+    SHADED_BY_HINGE_DOOR,
     SUBTASKS_PER_EPISODE,
     collect_kitchen,
     episode_plan,
@@ -123,6 +124,9 @@ def test_plans_follow_d4rls_composition():
     for plan in partial + mixed:
         assert len(set(plan)) == len(plan) == SUBTASKS_PER_EPISODE
         assert set(plan) <= set(SUBTASKS)
+        if "hinge cabinet" in plan:  # its open door blocks these
+            shaded = [plan.index(t) for t in SHADED_BY_HINGE_DOOR if t in plan]
+            assert all(i < plan.index("hinge cabinet") for i in shaded), plan
     exact = np.mean([set(p) == set(kitchen_targets(PARTIAL)) for p in partial])
     assert abs(exact - PARTIAL_TARGET_SHARE) < 0.07  # a share does exactly the targets
     in_mixed = [len(set(p) & set(kitchen_targets(MIXED))) for p in mixed]

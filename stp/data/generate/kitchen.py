@@ -49,7 +49,10 @@ SUBTASKS_PER_EPISODE = 4  # D4RL's kitchen demonstrations each do four subtasks
 PARTIAL_TARGET_SHARE = 0.3  # partial episodes that do exactly the four targets
 ACTION_NOISE = (0.02, 0.1)  # per-episode range of the action noise's standard deviation
 MAX_EPISODE_STEPS = 600  # a bound on a scripted episode, retries included
-D4RL_OBS_DIM = 60
+# The hinge cabinet's right door swings out in front of the slide cabinet's handle and
+# over knob 4: after it, both failed every time (measured, 6 of 6), so plans open it
+# after them.
+SHADED_BY_HINGE_DOOR = ("slide cabinet", "top burner")
 
 
 @dataclass
@@ -105,7 +108,12 @@ def episode_plan(kind: str, targets: list[str], rng: np.random.Generator) -> lis
         )
     else:
         raise ValueError(f"unknown kitchen dataset kind {kind!r}; use mixed or partial")
-    return [str(t) for t in rng.permutation(chosen)]
+    plan = [str(t) for t in rng.permutation(chosen)]
+    if "hinge cabinet" in plan:  # opened, its door blocks the way to what it shades
+        plan.remove("hinge cabinet")
+        after = max((plan.index(t) + 1 for t in SHADED_BY_HINGE_DOOR if t in plan), default=0)
+        plan.insert(int(rng.integers(after, len(plan) + 1)), "hinge cabinet")
+    return plan
 
 
 def make_collection_env() -> gym.Env:
