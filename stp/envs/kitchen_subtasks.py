@@ -96,8 +96,9 @@ class JointSubtask:
 # a knob by friction); the light switch is pushed sideways with closed fingers. The
 # microwave door opens towards the robot, so its handle is pulled along the fingers and
 # can slip out (measured near -0.45 rad, FrankaKitchen's threshold): the hand grips it
-# deep, and a retry grips it again where it was left. The doors' vertical bars look
-# the same to the hand at any door angle, so the hand keeps its orientation on them.
+# deep, turns with the door (measured: held square, the door stalled near -0.35 rad),
+# and a retry grips it again where it was left. The hinge door's vertical bar looks the
+# same to the hand at any door angle, and the hand keeps its orientation on it.
 KNOB_CONTACT = (0.0, -0.045, 0.0)
 BAR_CONTACT = (0.0, -FINGER_REACH, 0.0)
 DEEP_BAR_CONTACT = (0.0, -0.012, 0.0)  # a door's bar near the fingers' roots
@@ -120,7 +121,9 @@ JOINT_SUBTASKS = {
     )
 }  # fmt: skip
 KETTLE_LIFT = 0.06  # m above its resting height while carried
-KETTLE_PLACE_Y = 0.64  # where it is set down: within reach of the goal, short of the knobs
+# where its body is set down: within FrankaKitchen's threshold of the goal (-0.23, 0.75),
+# short of the knobs, which the hand would hit further on
+KETTLE_PLACE_XY = np.array([-0.24, 0.64])
 
 
 @dataclass(frozen=True)
@@ -326,8 +329,8 @@ class SubtaskScripts:
         lifted = contact + np.array([0.0, 0.0, KETTLE_LIFT])
         yield from self.move(lifted, rotation, CLOSED, 0.6 * fast, 0.015, 15)
         carried = lifted.copy()
-        carried[1] += KETTLE_PLACE_Y - self.data.qpos[24]
-        carried[0] += -0.24 - self.data.qpos[23]
+        kettle = self._joint("kettle")[1]  # its free joint: x, y, z, then a quaternion
+        carried[:2] += KETTLE_PLACE_XY - self.data.qpos[kettle : kettle + 2]
         yield from self.move(carried, rotation, CLOSED, 0.6 * fast, 0.015, 30)
         placed = carried - np.array([0.0, 0.0, KETTLE_LIFT - 0.005])
         yield from self.move(placed, rotation, CLOSED, 0.5 * fast, 0.01, 15)

@@ -11,6 +11,8 @@ points and grasp offsets. Which four follows D4RL's datasets (Fu et al. 2020):
 - mixed: every episode does one to three targets and other subtasks, never all four
   targets, so a planner must stitch pieces of episodes to score 4.
 
+The hinge cabinet comes after the subtasks its open door blocks (`SHADED_BY_HINGE_DOOR`).
+
 An unplanned completion (the arm knocking another object onto its goal) is kept and
 counted; in a mixed episode the rows from the first state that satisfies all four targets
 on are dropped, so the rule holds. Rows are D4RL's: observations = robot qpos (9) +
