@@ -187,7 +187,7 @@ def collect_kitchen(
 def run_episode(
     env: gym.Env, plan: list[str], rng: np.random.Generator, record: KitchenCollection
 ) -> tuple[np.ndarray, np.ndarray]:
-    """One scripted episode doing `plan`: its states (T, 30), as observed before each
+    """One scripted episode doing `plan`: its states (T, 30), as observed when each
     action, and its actions (T, 9); `record` gets its completions and per-subtask counts."""
     observation, _ = env.reset(seed=int(rng.integers(2**31)))
     noise = rng.uniform(*ACTION_NOISE)
