@@ -187,8 +187,9 @@ def collect_kitchen(
 def run_episode(
     env: gym.Env, plan: list[str], rng: np.random.Generator, record: KitchenCollection
 ) -> tuple[np.ndarray, np.ndarray]:
-    """One scripted episode doing `plan`: its states (T, 30), as observed when each
-    action, and its actions (T, 9); `record` gets its completions and per-subtask counts."""
+    """One scripted episode doing `plan`: its states (T, 30), each as observed when its
+    action was chosen, and its actions (T, 9); `record` gets its completions and
+    per-subtask counts."""
     observation, _ = env.reset(seed=int(rng.integers(2**31)))
     noise = rng.uniform(*ACTION_NOISE)
     controller = CartesianController(env.model, env.data, env.robot_env.frame_skip)
