@@ -101,12 +101,10 @@ def test_missing_data_names_the_file_and_the_command_that_fetches_it(tmp_path, m
             f"--data-dir {tmp_path / 'data'}",
         ),
     }
+    folders = ["--run-dir", str(tmp_path / "run"), "--data.data-dir", str(tmp_path / "data")]
     for option, parts in expected.items():
         with pytest.raises(SystemExit):
-            main(
-                ["train", "kitchen-mixed", *option, "--run-dir", str(tmp_path / "run")]
-                + ["--data.data-dir", str(tmp_path / "data")]
-            )
+            main(["train", "kitchen-mixed", *option, *folders])
         err = capsys.readouterr().err.strip()
         assert len(err.splitlines()) == 1 and all(part in err for part in parts), err
 
