@@ -76,6 +76,8 @@ def load_checkpoint(path: Path) -> dict[str, Any]:
         # torch's unpickling errors run to many lines of advice; the file is just unreadable.
         reason = "truncated, or not a torch file" if "Weights only load" in text else text
         reason = (reason.splitlines() or [type(error).__name__])[0]
+        if path.stat().st_size == 0:
+            reason = "the file is empty"
         raise CheckpointError(f"{path}: not a readable stp checkpoint ({reason})") from None
     if not isinstance(payload, dict) or "meta" not in payload:
         raise CheckpointError(f"{path}: not an stp checkpoint (no 'meta' entry)")

@@ -158,7 +158,7 @@ def test_loading_refuses_what_is_not_this_stps_checkpoint(tmp_path: Path):
     truncated.write_bytes(truncated.read_bytes()[:100])
     with pytest.raises(CheckpointError) as error:
         load_checkpoint(empty)
-    assert str(error.value) == f"{empty}: not a readable stp checkpoint (EOFError)"
+    assert str(error.value) == f"{empty}: not a readable stp checkpoint (the file is empty)"
     with pytest.raises(CheckpointError) as error:
         load_checkpoint(truncated)
     assert str(error.value).startswith(
