@@ -299,3 +299,16 @@ def test_a_compatible_checkpoint_passes_and_each_mismatch_is_named(tmp_path: Pat
         "dataset changed since the run started; resume with its original data or start a new "
         "run directory"
     )
+
+
+def test_a_read_error_without_a_message_is_named_by_its_type(tmp_path: Path, monkeypatch):
+    path = tmp_path / "last.pt"
+    path.write_bytes(b"some bytes")
+
+    def silent_failure(*args, **kwargs):
+        raise EOFError()
+
+    monkeypatch.setattr(checkpoint_module.torch, "load", silent_failure)
+    with pytest.raises(CheckpointError) as error:
+        load_checkpoint(path)
+    assert str(error.value) == f"{path}: not a readable stp checkpoint (EOFError)"
