@@ -148,26 +148,29 @@ def collect_kitchen(
     env = make_collection_env()
     goal = goal_vector(targets)
     record = KitchenCollection()
-    parts: dict[str, list[np.ndarray]] = {k: [] for k in ("states", "actions", "ends", "cuts")}
+    keys = ("states", "actions", "satisfied", "ends", "cuts")
+    parts: dict[str, list[np.ndarray]] = {k: [] for k in keys}
     collected = 0
     bar = tqdm(total=num_transitions, desc=f"kitchen-{kind}", disable=not progress)
     while collected < num_transitions:
         plan = episode_plan(kind, targets, rng)
         states, actions = run_episode(env, plan, rng, record)
+        satisfied = satisfied_task_count(states, targets)  # D4RL's reward of each row
         if kind == "mixed":  # drop the rows from the first all-targets state on
-            full = np.flatnonzero(satisfied_task_count(states, targets) >= len(targets))
+            full = np.flatnonzero(satisfied >= len(targets))
             if len(full):
-                states, actions = states[: full[0]], actions[: full[0]]
+                states, actions, satisfied = (a[: full[0]] for a in (states, actions, satisfied))
         keep = min(len(states), num_transitions - collected)
         if keep == 0:
             continue
         ends = np.zeros(keep, dtype=bool)
         cuts = np.zeros(keep, dtype=bool)
         (ends if keep == len(states) else cuts)[-1] = True
-        for key, value in zip(parts, (states[:keep], actions[:keep], ends, cuts), strict=True):
+        rows = (states[:keep], actions[:keep], satisfied[:keep], ends, cuts)
+        for key, value in zip(keys, rows, strict=True):
             parts[key].append(value)
         record.lengths.append(keep)
-        record.targets_completed.append(int(satisfied_task_count(states[:keep], targets).max()))
+        record.targets_completed.append(int(satisfied[:keep].max()))
         collected += keep
         bar.update(keep)
     bar.close()
@@ -177,7 +180,7 @@ def collect_kitchen(
     arrays = {
         "observations": observations.astype(np.float32),
         "actions": np.concatenate(parts["actions"]).astype(np.float32),
-        "rewards": satisfied_task_count(states, targets).astype(np.float32),
+        "rewards": np.concatenate(parts["satisfied"]).astype(np.float32),
         "terminals": np.concatenate(parts["ends"]),
         "timeouts": np.concatenate(parts["cuts"]),
     }
