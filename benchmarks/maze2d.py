@@ -1,4 +1,4 @@
-"""Maze2D and AntMaze over training seeds: STP's defaults and its ablations.
+"""Maze2D, AntMaze and Kitchen over training seeds: STP's defaults and its ablations.
 
 For every task x training seed, STP is trained once with the task's defaults (cached under
 --root as `<task>-seed<S>`); a variant that trains differently gets its own run,
@@ -10,13 +10,15 @@ seeds --episode-seed .. + episodes - 1 (cached in the run's eval/ folder). The v
 `iql` is d3rlpy's IQL (IQL's D4RL settings; AntMaze: reward - 1, expectile 0.9,
 temperature 10), trained for --baseline-steps on the same file with the same training seed
 and rolled out on the same episode seeds by the same loop (needs `bash
-benchmarks/setup_d3rlpy.sh`). The variants `expert` and `random` are Maze2D's reference
-policies (the waypoint expert and uniform actions) on the same episode seeds. A variant's
+benchmarks/setup_d3rlpy.sh`). The variants `expert` and `random` are the reference
+policies (Maze2D's waypoint expert, the Kitchen's scripted controllers doing the four
+targets, and uniform actions) on the same episode seeds. A variant's
 score is the mean over training seeds of each seed's mean episode score, +- the standard
 error over seeds, for the D4RL plain sum ("d4rl") and, for Maze2D, the after-first-arrival
 score ("sticky", see stp/evaluation/scores.py; AntMaze episodes end on arrival, so its one
 protocol is D4RL's).
-Records are merged into benchmarks/results/<domain>.json (maze2d.json, antmaze.json), one
+Records are merged into benchmarks/results/<domain>.json (maze2d.json, antmaze.json,
+kitchen.json, whose records say `data: "scripted"`), one
 per (task, variant, protocol, episode seeds, training steps, AntMaze environment, Maze2D
 start rule), replacing older ones.
 
@@ -248,9 +250,12 @@ def run_sweep(
 
 
 def reference_evaluated(task: str, policy: str, episodes: int, seed: int) -> dict:
-    """Job: a Maze2D reference policy's episodes, in the fields of an STP evaluation JSON."""
-    summary = reference_summary(get_task(task), policy, episodes, seed)
-    return {**summary.to_dict(), "train_step": None, "starts": MAZE2D_STARTS}
+    """Job: a reference policy's episodes (Maze2D, Kitchen), in the fields of an STP
+    evaluation JSON."""
+    spec = get_task(task)
+    summary = reference_summary(spec, policy, episodes, seed)
+    starts = {"starts": MAZE2D_STARTS} if spec.domain == "maze2d" else {}
+    return {**summary.to_dict(), "train_step": None, **starts}
 
 
 def baseline_evaluated(
@@ -295,7 +300,9 @@ def records(
                 "episodes": results[0]["episodes"],
                 "episode_seeds": f"{sweep.episode_seed}..{sweep.episode_seed + sweep.episodes - 1}",
                 "per_seed": [round(v, 2) for v in per_seed],
-                "success_rate": round(float(np.mean([r["success_rate"] for r in results])), 3),
+                "success_rate": None
+                if any(r["success_rate"] is None for r in results)  # the kitchen reports none
+                else round(float(np.mean([r["success_rate"] for r in results])), 3),
                 "train_steps": results[0]["train_step"],
                 **({"planner": planner_label(results[0])} if "planner" in results[0] else {}),
                 "preset": "d3rlpy"
@@ -305,6 +312,8 @@ def records(
                 else "cpu",
                 "date": time.strftime("%Y-%m-%d", time.gmtime()),
                 **({"env": environment} if environment is not None else {}),
+                # kitchen files here are made by scripted controllers, not D4RL's people
+                **({"data": "scripted"} if get_task(task).collector == "kitchen-scripts" else {}),
                 **({"starts": results[0]["starts"]} if "starts" in results[0] else {}),
             }
         )

@@ -46,9 +46,9 @@ class Generate:
 
 @dataclass
 class Reference:
-    """Measure the waypoint expert's and a random policy's returns on a maze."""
+    """Measure a scripted expert's and a random policy's returns (Maze2D, Kitchen)."""
 
-    task: tyro.conf.Positional[str]  # a maze2d task
+    task: tyro.conf.Positional[str]  # a maze2d or kitchen task
     episodes: int = 20  # episodes per policy
     seed: int = 0  # first episode's reset seed
 

@@ -131,3 +131,28 @@ def test_records_merge_by_start_rule_and_environment(tmp_path: Path):
         ("maze2d-umaze", "d4rl"): 154.8,
     }
     assert len(records) == 3
+
+
+def test_kitchen_reference_records_say_their_data_are_scripted(
+    tmp_path: Path, monkeypatch: pytest.MonkeyPatch
+):
+    import numpy as np
+
+    from stp.evaluation.scores import summarize
+    from stp.tasks import get_task
+
+    kitchen = get_task("kitchen-mixed")
+
+    def fake_reference(task, policy, episodes, seed):
+        rewards = np.zeros((episodes, kitchen.episode_length))
+        rewards[:, :3] = 1.0  # three targets done in every episode
+        return summarize(task, rewards, np.zeros(episodes, bool))
+
+    monkeypatch.setattr(maze2d, "reference_summary", fake_reference)
+    sweep = maze2d.Sweep(["kitchen-mixed"], [0], ["expert"], None, 2, 0, tmp_path)
+    (record,) = maze2d.run_sweep(sweep, LocalJobs())
+    assert record["variant"] == "expert" and record["preset"] == "reference"
+    assert record["data"] == "scripted" and record["score_mean"] == 75.0
+    assert record["success_rate"] is None  # the kitchen reports no success
+    assert "starts" not in record and "env" not in record
+    assert list(tmp_path.iterdir()) == []  # nothing trained, nothing generated

@@ -1,15 +1,18 @@
-"""Returns of the waypoint expert and a random policy, to check D4RL's reference scores.
+"""Returns of each domain's scripted expert and of a random policy, as score references.
 
 D4RL normalises maze2d by a random policy (0) and its waypoint expert (100). Running
-both here on our environment shows how far our scores can be compared with D4RL's.
+both here on our environment shows how far our scores can be compared with D4RL's. On
+the kitchen, whose files here are scripted (`stp data generate kitchen-*`), the expert
+is the collecting controller doing the four targets: the data's own ceiling.
 """
 
 from __future__ import annotations
 
+from collections.abc import Generator
+
+import gymnasium as gym
 import numpy as np
 
-from stp.envs.maze import MAZE_LAYOUTS
-from stp.envs.maze_controller import WaypointController
 from stp.evaluation.scores import ScoreSummary, summarize
 from stp.tasks import TaskSpec
 
@@ -17,31 +20,71 @@ REFERENCE_POLICIES = ("expert", "random")
 
 
 def reference_rewards(task: TaskSpec, policy: str, episodes: int, seed: int = 0) -> np.ndarray:
-    """(episodes, T) per-step rewards of the waypoint expert or a uniform random policy,
-    episode e reset with seed + e (the evaluation's starts) and its waypoint jitter and
-    random actions drawn from a generator seeded with seed + e too, so that an episode
-    depends on its own seed only."""
-    if task.domain != "maze2d" or task.maze is None:
-        raise ValueError(f"{task.name}: reference policies exist for the maze2d tasks only")
+    """(episodes, T) per-step rewards of the scripted expert or a uniform random policy,
+    zero after an episode's end.
+
+    Episode e is reset with seed + e (the evaluation's starts), and its expert's random
+    choices (waypoint jitter; the kitchen's subtask order, variations and noise) or its
+    random actions come from a generator seeded with seed + e too, so that an episode
+    depends on its own seed only. Maze2D's expert is the waypoint controller that
+    collected the data; the kitchen's is the scripted controller doing the four targets
+    in a random order, with the data's action noise.
+    """
     if policy not in REFERENCE_POLICIES:
         raise ValueError(f"unknown reference policy {policy!r}; use expert or random")
-    layout = MAZE_LAYOUTS[task.maze]
+    if not ((task.domain == "maze2d" and task.maze is not None) or task.domain == "kitchen"):
+        raise ValueError(f"{task.name}: reference policies exist for the maze2d and kitchen tasks")
     rewards = np.zeros((episodes, task.episode_length))
     for e in range(episodes):
         rng = np.random.default_rng(seed + e)
         env = task.make_env()
         obs, _ = env.reset(seed=seed + e)
-        controller = WaypointController(layout, rng)
-        controller.set_target(obs[:2], layout.goal_cell)
+        if policy == "random":
+            actions = _random_actions(env, rng)
+        elif task.domain == "kitchen":
+            actions = _kitchen_expert_actions(env, task, rng)
+        else:
+            actions = _maze_expert_actions(task, obs, rng)
+        action = next(actions)
         for step in range(task.episode_length):
-            if policy == "expert":
-                action, _ = controller.action(obs[:2], obs[2:])
-            else:
-                action = rng.uniform(env.action_space.low, env.action_space.high)
-            obs, reward, _, _, _ = env.step(action)
+            obs, reward, terminated, truncated, _ = env.step(action)
             rewards[e, step] = reward
+            if terminated or truncated:
+                break
+            action = actions.send(obs)
         env.close()
     return rewards
+
+
+# Each policy is a generator that is sent the observation after each step.
+Actions = Generator[np.ndarray, np.ndarray, None]
+
+
+def _random_actions(env: gym.Env, rng: np.random.Generator) -> Actions:
+    while True:
+        yield rng.uniform(env.action_space.low, env.action_space.high)
+
+
+def _maze_expert_actions(task: TaskSpec, obs: np.ndarray, rng: np.random.Generator) -> Actions:
+    from stp.envs.maze import MAZE_LAYOUTS
+    from stp.envs.maze_controller import WaypointController
+
+    layout = MAZE_LAYOUTS[task.maze]
+    controller = WaypointController(layout, rng)
+    controller.set_target(obs[:2], layout.goal_cell)
+    while True:
+        action, _ = controller.action(obs[:2], obs[2:])
+        obs = yield action
+
+
+def _kitchen_expert_actions(env: gym.Env, task: TaskSpec, rng: np.random.Generator) -> Actions:
+    from stp.data.generate.kitchen import KitchenCollection, ordered_plan, scripted_actions
+
+    targets = list(task.env_kwargs["tasks_to_complete"])
+    plan = ordered_plan(targets, rng)
+    yield from scripted_actions(env.unwrapped, plan, rng, KitchenCollection())
+    while True:  # every script has finished: hold still for the rest of the episode
+        yield np.zeros(env.action_space.shape)
 
 
 def reference_summary(task: TaskSpec, policy: str, episodes: int, seed: int = 0) -> ScoreSummary:

@@ -1,4 +1,4 @@
-"""The waypoint expert and random references on the evaluation's own resets."""
+"""The scripted experts and random references on the evaluation's own resets."""
 
 from __future__ import annotations
 
@@ -34,7 +34,18 @@ def test_summaries_use_the_tasks_normalisation() -> None:
 
 
 def test_refuses_other_domains_and_policies() -> None:
-    with pytest.raises(ValueError, match="maze2d tasks only"):
+    with pytest.raises(ValueError, match="maze2d and kitchen tasks"):
         reference_rewards(get_task("hopper-medium"), "expert", 1)
     with pytest.raises(ValueError, match="unknown reference policy"):
         reference_rewards(UMAZE, "greedy", 1)
+
+
+def test_the_kitchen_expert_does_the_targets_within_d4rls_episode() -> None:
+    kitchen = get_task("kitchen-mixed")
+    expert = reference_rewards(kitchen, "expert", episodes=1, seed=0)[0]
+    random = reference_rewards(kitchen, "random", episodes=1, seed=0)[0]
+    assert expert.shape == (kitchen.episode_length,) == (280,)
+    # one point on the step each target is done, then removed: four points at most
+    assert set(np.unique(expert)) <= {0.0, 1.0}
+    assert expert.sum() >= 3
+    assert random.sum() == 0

@@ -25,6 +25,7 @@ cut short by the requested size.
 from __future__ import annotations
 
 from collections import Counter
+from collections.abc import Iterator
 from dataclasses import dataclass, field
 
 import gymnasium as gym
@@ -110,7 +111,12 @@ def episode_plan(kind: str, targets: list[str], rng: np.random.Generator) -> lis
         )
     else:
         raise ValueError(f"unknown kitchen dataset kind {kind!r}; use mixed or partial")
-    plan = [str(t) for t in rng.permutation(chosen)]
+    return ordered_plan(chosen, rng)
+
+
+def ordered_plan(subtasks: list[str], rng: np.random.Generator) -> list[str]:
+    """`subtasks` in a random order in which the hinge cabinet comes after what it shades."""
+    plan = [str(t) for t in rng.permutation(subtasks)]
     if "hinge cabinet" in plan:  # opened, its door blocks the way to what it shades
         plan.remove("hinge cabinet")
         after = max((plan.index(t) + 1 for t in SHADED_BY_HINGE_DOOR if t in plan), default=0)
@@ -194,32 +200,12 @@ def run_episode(
     action was chosen, and its actions (T, 9); `record` gets its completions and
     per-subtask counts."""
     observation, _ = env.reset(seed=int(rng.integers(2**31)))
-    noise = rng.uniform(*ACTION_NOISE)
-    controller = CartesianController(env.model, env.data, env.robot_env.frame_skip)
-    scripts = SubtaskScripts(env.model, env.data, controller)
     states: list[np.ndarray] = []
     actions: list[np.ndarray] = []
-    for task in plan:
-        for _ in range(MAX_ATTEMPTS):
-            script = scripts.script(task, SubtaskVariation.sample(rng))
-            start = len(actions)
-            record.attempts[task] += 1
-            while len(actions) < MAX_EPISODE_STEPS:
-                try:
-                    action = next(script)
-                except StopIteration as finished:
-                    done = bool(finished.value)
-                    break
-                action = np.clip(action + rng.normal(0.0, noise, 9), -1.0, 1.0)
-                states.append(kitchen_state(observation["observation"]))
-                actions.append(action)
-                observation, *_ = env.step(action)
-            else:
-                done = False
-            if done:
-                record.successes[task] += 1
-                record.steps.setdefault(task, []).append(len(actions) - start)
-                break
+    for action in scripted_actions(env, plan, rng, record):
+        states.append(kitchen_state(observation["observation"]))
+        actions.append(action)
+        observation, *_ = env.step(action)
         if len(actions) >= MAX_EPISODE_STEPS:
             break
     completed = completed_subtasks(env.data.qpos)
@@ -227,3 +213,35 @@ def run_episode(
     record.completed.append(completed)
     record.unplanned.append([t for t in completed if t not in plan])
     return np.array(states).reshape(-1, 30), np.array(actions).reshape(-1, 9)
+
+
+def scripted_actions(
+    env: gym.Env, plan: list[str], rng: np.random.Generator, record: KitchenCollection
+) -> Iterator[np.ndarray]:
+    """The noisy actions that do `plan` in the just-reset FrankaKitchen `env` (unwrapped),
+    each subtask tried up to MAX_ATTEMPTS times; the caller steps `env` with each one.
+
+    The episode's noise level is drawn first, then per attempt its variation and per step
+    its noise, all from `rng`; `record` counts the attempts and their successes.
+    """
+    noise = rng.uniform(*ACTION_NOISE)
+    controller = CartesianController(env.model, env.data, env.robot_env.frame_skip)
+    scripts = SubtaskScripts(env.model, env.data, controller)
+    steps = 0
+    for task in plan:
+        for _ in range(MAX_ATTEMPTS):
+            script = scripts.script(task, SubtaskVariation.sample(rng))
+            record.attempts[task] += 1
+            start = steps
+            while True:
+                try:
+                    action = next(script)
+                except StopIteration as finished:
+                    done = bool(finished.value)
+                    break
+                steps += 1
+                yield np.clip(action + rng.normal(0.0, noise, 9), -1.0, 1.0)
+            if done:
+                record.successes[task] += 1
+                record.steps.setdefault(task, []).append(steps - start)
+                break
