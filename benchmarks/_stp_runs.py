@@ -16,7 +16,7 @@ from stp.objectives.config import ShortcutObjectiveConfig
 from stp.planning.config import PlannerConfig
 from stp.runs.checkpoint import load_checkpoint
 from stp.runs.config import RunConfig, TrainConfig, resolve_config
-from stp.runs.run_dir import RunPaths, read_config
+from stp.runs.run_dir import RunPaths, read_config, trained_step
 from stp.tasks import get_task
 from stp.training.resuming import resumes
 from stp.training.trainer import train
@@ -77,7 +77,7 @@ def evaluated(
     on Maze2D, if it was made under PointMaze's start rule rather than D4RL's)."""
     task = get_task(read_config(run_dir).task)
     planner = planner.resolve(task)
-    cached = RunPaths(run_dir).evaluation(planner.label(), episodes, seed)
+    cached = RunPaths(run_dir).evaluation(planner.label(), trained_step(run_dir), episodes, seed)
     result = json.loads(cached.read_text()) if cached.exists() else None
     if result is None or (task.domain == "maze2d" and result.get("starts") != MAZE2D_STARTS):
         evaluate_run(run_dir, planner, episodes=episodes, seed=seed, progress=False, device=device)

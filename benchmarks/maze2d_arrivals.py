@@ -23,7 +23,7 @@ from _common import OUT, table
 from stp.envs.layouts import task_layout
 from stp.evaluation.references import reference_rewards
 from stp.planning.config import PlannerConfig
-from stp.runs.run_dir import RunPaths
+from stp.runs.run_dir import RunPaths, trained_step
 from stp.tasks import TaskSpec, get_task
 
 
@@ -49,7 +49,10 @@ def main() -> None:
     task = get_task(args.task)
     label = PlannerConfig().resolve(task).label()
     runs = [args.root / f"{args.task}-seed{s}" for s in args.seeds]
-    files = [RunPaths(run).evaluation(label, args.episodes, args.episode_seed) for run in runs]
+    files = [
+        RunPaths(run).evaluation(label, trained_step(run), args.episodes, args.episode_seed)
+        for run in runs
+    ]
     stp_returns = np.array([json.loads(f.read_text())["returns"] for f in files])  # (seeds, eps)
     expert = reference_rewards(task, "expert", args.episodes, args.episode_seed).sum(axis=1)
     cells = start_cells(task, args.episodes, args.episode_seed)

@@ -22,7 +22,7 @@ def test_train_then_evaluate_is_reproducible(tiny_run: Path):
     planner = PlannerConfig(candidates=4)
     first, out = evaluate_run(run_dir, planner, episodes=3, parallel=2, progress=False)
     saved = json.loads(out.read_text())
-    assert out.name == "K3-C4-warm-fea5-n3-seed0.json"
+    assert out.name == "K3-C4-warm-fea5-step30-n3-seed0.json"  # tiny_config trains 30 steps
     assert saved["episodes"] == 3 and len(saved["returns"]) == 3
     assert saved["protocol"].startswith("d4rl") and saved["sticky_protocol"].startswith("sticky")
     assert saved["sticky_score_mean"] >= saved["score_mean"]  # the lenient protocol
@@ -35,6 +35,19 @@ def test_train_then_evaluate_is_reproducible(tiny_run: Path):
     returns = np.array(saved["returns"])
     expected = 100 * (returns - 23.85) / (161.86 - 23.85)
     assert np.isclose(first.score_mean, expected.mean())
+
+
+def test_a_run_trained_further_keeps_the_evaluation_of_its_earlier_checkpoint(tiny_run: Path):
+    from stp.training.trainer import resume_training
+
+    planner = PlannerConfig(candidates=2, sampling_steps=1)
+    _, early = evaluate_run(tiny_run, planner, episodes=1, parallel=1, progress=False, plot=False)
+    resume_training(tiny_run, steps=32, progress=False)
+    _, late = evaluate_run(tiny_run, planner, episodes=1, parallel=1, progress=False, plot=False)
+    assert (early.name, late.name) == ("K1-C2-warm-fea5-step30-n1-seed0.json",
+                                       "K1-C2-warm-fea5-step32-n1-seed0.json")  # fmt: skip
+    assert json.loads(early.read_text())["train_step"] == 30
+    assert json.loads(late.read_text())["train_step"] == 32
 
 
 def test_evaluation_does_not_depend_on_how_episodes_are_batched(tiny_run: Path, monkeypatch):
@@ -91,7 +104,7 @@ def test_locomotion_train_then_evaluate(tiny_hopper, tiny_config: TrainConfig):
     summary, out = evaluate_run(
         run_dir, PlannerConfig(candidates=4), episodes=2, parallel=2, progress=False
     )
-    assert out.name == "K3-C4-warm-fea5-n2-seed0.json"
+    assert out.name == "K3-C4-warm-fea5-step30-n2-seed0.json"
     assert summary.success_rate is None  # locomotion has no success notion
     assert not out.with_suffix(".png").exists()  # pictures are drawn for mazes only
     returns = np.array(json.loads(out.read_text())["returns"])
@@ -130,7 +143,7 @@ def test_antmaze_train_then_evaluate(tmp_path, tiny_config: TrainConfig):
     summary, out = evaluate_run(
         run_dir, PlannerConfig(candidates=2), episodes=1, parallel=1, progress=False
     )
-    assert out.name == "K2-C2-warm-fea5prefix-n1-seed0.json"  # AntMaze: Psi's prefix rule
+    assert out.name == "K2-C2-warm-fea5prefix-step10-n1-seed0.json"  # AntMaze: prefix rule
     assert summary.success_rate is not None
     assert summary.score_mean == 100.0 * summary.success_rate
     assert out.with_suffix(".png").is_file()

@@ -106,7 +106,7 @@ def test_the_table_is_printed_before_anything_is_written(tiny_run: Path, monkeyp
     with pytest.raises(SystemExit):
         main(["evaluate", str(run_dir), "--episodes", "2", "--parallel", "2", "--candidates", "2"])
     captured = capsys.readouterr()
-    assert "| K3-C2-warm-fea5-n2-seed0 | maze2d-umaze | 2 |" in captured.out
+    assert "| K3-C2-warm-fea5-step30-n2-seed0 | maze2d-umaze | 2 |" in captured.out
 
 
 def test_absurd_candidates_and_sampling_steps_are_refused(tiny_run: Path, capsys):

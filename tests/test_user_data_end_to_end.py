@@ -49,7 +49,7 @@ def test_train_then_evaluate(user_data, monkeypatch, tmp_path, capsys, name, how
           "--sampling-steps", "1", "--no-warm-start", "--no-feasibility", "--no-plot"])  # fmt: skip
     out = capsys.readouterr().out
     assert f"| {name} | 1 |" in out
-    result = json.loads((run_dir / "eval" / "K1-C2-nowarm-nofea-n1-seed0.json").read_text())
+    result = json.loads((run_dir / "eval" / "K1-C2-nowarm-nofea-step2-n1-seed0.json").read_text())
     (episode_return,) = result["returns"]
     assert result["score_mean"] == pytest.approx(task.normalize_score(episode_return))
     if task.domain == "kitchen":

@@ -98,7 +98,7 @@ def evaluate_run(
         record_episodes=videos,
     )
     summary = summarize(run.task, result.rewards, result.successes)
-    out = RunPaths(Path(run_dir)).evaluation(label, episodes, seed)
+    out = RunPaths(Path(run_dir)).evaluation(label, run.step, episodes, seed)
     if announce is not None:
         announce(format_table([(out.stem, summary)]))
     payload = {

@@ -48,15 +48,21 @@ class RunPaths:
     def tensorboard(self) -> Path:
         return self.root / "tensorboard"
 
-    def evaluation(self, label: str, episodes: int, seed: int) -> Path:
-        """An evaluation's JSON: planner label, episodes and first seed are in the name, so
-        a different evaluation never overwrites it (the picture is the same name in .png)."""
-        return self.root / "eval" / f"{label}-n{episodes}-seed{seed}.json"
+    def evaluation(self, label: str, step: int, episodes: int, seed: int) -> Path:
+        """An evaluation's JSON: planner label, the checkpoint's training step, episodes
+        and first seed are in the name, so a different evaluation (a run trained further
+        included) never overwrites it; the picture is the same name in .png."""
+        return self.root / "eval" / f"{label}-step{step}-n{episodes}-seed{seed}.json"
 
     def checkpoints(self) -> list[Path]:
         """The run's checkpoint files, last.pt first, then step_*.pt newest first."""
         periodic = sorted(self.last.parent.glob("step_*.pt"), reverse=True)
         return ([self.last] if self.last.exists() else []) + periodic
+
+
+def trained_step(run_dir: Path) -> int:
+    """The training step of the run's last checkpoint (what an evaluation plays)."""
+    return int(load_checkpoint(RunPaths(run_dir).last)["meta"]["step"])
 
 
 def read_config(run_dir: Path) -> RunConfig:
