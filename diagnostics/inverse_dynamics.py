@@ -64,7 +64,7 @@ def follow_data(
         for name, policy in policies.items():
             env.reset(seed=int(i))
             obs = data[k0]
-            env.unwrapped.ant_env.set_state(obs[:15], obs[15:29])  # qpos, qvel
+            env.unwrapped.set_state(obs[:15], obs[15:29])  # qpos, qvel
             for t in range(follow):
                 action = policy(obs, data[k0 + t + stride], int(k0 + t))
                 obs, *_ = env.step(np.clip(action, low, high))
@@ -205,6 +205,9 @@ def main() -> None:
         fresh = train_fresh(args, run, dataset, generator)
         name = f"fresh ({args.train_steps} x {args.batch_size}, lr {args.lr}, {args.target})"
         models[name] = (fresh, args.target)
+        if args.save_into is not None:  # before the checks, so that it outlives them
+            save_into(args.run_dir, args.save_into, fresh)
+            print(f"saved a copy of the run with it into {args.save_into}", flush=True)
     actions = episodes.actions.astype(np.float64)
     policies: dict[str, Policy] = {
         "zero actions": lambda s, g, k: np.zeros(actions.shape[1]),
@@ -229,7 +232,6 @@ def main() -> None:
         "seconds": round(time.perf_counter() - began, 1),
     }
     if fresh is not None and args.save_into is not None:
-        save_into(args.run_dir, args.save_into, fresh)
         report["saved_into"] = str(args.save_into)
     print(json.dumps(report, indent=2))
 
