@@ -175,8 +175,8 @@ def main() -> None:
     parser.add_argument("--train-steps", type=int, default=0)
     parser.add_argument("--batch-size", type=int, default=256)
     parser.add_argument("--lr", type=float, default=1e-3)
-    parser.add_argument("--hidden", type=int, default=256)
-    parser.add_argument("--layers", type=int, default=3)
+    parser.add_argument("--hidden", type=int, default=None, help="width (default: the run's)")
+    parser.add_argument("--layers", type=int, default=None, help="depth (default: the run's)")
     parser.add_argument(
         "--target", choices=["state", "xy"], default="state", help="the fresh model's subgoal"
     )
@@ -184,6 +184,8 @@ def main() -> None:
     args = parser.parse_args()
 
     run, config = load_run(args.run_dir), read_config(args.run_dir)
+    args.hidden = args.hidden or config.model.id_hidden
+    args.layers = args.layers or config.model.id_layers
     task = run.task
     if task.domain != "antmaze":
         raise SystemExit(f"{task.name}: this benchmark steers the ant; give an AntMaze run")

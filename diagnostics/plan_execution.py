@@ -63,6 +63,9 @@ def main() -> None:
     parser.add_argument("--episodes", type=int, default=20)
     parser.add_argument("--seed", type=int, default=1000, help="episode i is reset with seed + i")
     parser.add_argument("--ant-seed", type=int, default=0, help="the behaviour ant's training seed")
+    parser.add_argument(
+        "--episode-length", type=int, default=None, help="steps per episode (default: the task's)"
+    )
     args = parser.parse_args()
 
     run = load_run(args.run_dir)
@@ -84,7 +87,7 @@ def main() -> None:
     began = time.perf_counter()
     result = rollout(
         run.task.make_env,
-        run.task.episode_length,
+        args.episode_length or run.task.episode_length,
         make_policy,
         args.episodes,
         args.seed,

@@ -4,6 +4,7 @@ from __future__ import annotations
 
 import dataclasses
 import json
+import runpy
 from pathlib import Path
 
 import h5py
@@ -15,6 +16,8 @@ from stp.planning.config import PlannerConfig
 from stp.runs.config import DataConfig, TrainConfig
 from stp.runs.run_dir import read_config
 from stp.training.trainer import train
+
+REPO = Path(__file__).resolve().parents[1]
 
 
 def test_train_then_evaluate_is_reproducible(tiny_run: Path):
@@ -111,8 +114,9 @@ def test_locomotion_train_then_evaluate(tiny_hopper, tiny_config: TrainConfig):
     assert np.isclose(summary.score_mean, (100 * (returns + 20.272305) / 3254.572305).mean())
 
 
-def test_antmaze_train_then_evaluate(tmp_path, tiny_config: TrainConfig):
-    """antmaze-medium-diverse end to end on a tiny generated file: D4RL's 0 / 1 score."""
+def test_antmaze_train_then_evaluate(tmp_path, tiny_config: TrainConfig, monkeypatch, capsys):
+    """antmaze-medium-diverse end to end on a tiny generated file: D4RL's 0 / 1 score;
+    then the diagnostics take the run apart."""
     from stp.data.generate.ant_policy import AntPolicyConfig, ant_policy_path, train_ant_policy
     from stp.data.generation import generate_dataset
     from stp.tasks import get_task
@@ -147,3 +151,22 @@ def test_antmaze_train_then_evaluate(tmp_path, tiny_config: TrainConfig):
     assert summary.success_rate is not None
     assert summary.score_mean == 100.0 * summary.success_rate
     assert out.with_suffix(".png").is_file()
+
+    monkeypatch.setenv("STP_DATA_DIR", str(root))  # where the diagnostics find the ant
+    copy = tmp_path / "copy"
+    reports = {}
+    for script, args in [
+        ("inverse_dynamics", ["--behaviour", "--starts", "2", "--follow", "2", "--min-move",
+                              "0", "--train-steps", "3", "--batch-size", "4",
+                              "--save-into", str(copy)]),
+        ("plan_execution", ["--episodes", "1", "--episode-length", "50"]),
+        ("plan_fidelity", ["--windows", "4"]),
+    ]:  # fmt: skip
+        monkeypatch.setattr("sys.argv", [script, str(run_dir), *args])
+        runpy.run_path(str(REPO / "diagnostics" / f"{script}.py"), run_name="__main__")
+        printed = capsys.readouterr().out
+        reports[script] = json.loads(printed[printed.index("{") :])
+    assert set(reports["inverse_dynamics"]["xy_error_after_follow"]) >= {"behaviour ant"}
+    assert (copy / "checkpoints" / "last.pt").is_file() and (copy / "config.json").is_file()
+    assert reports["plan_execution"]["executor"] == "behaviour"
+    assert 0.0 <= reports["plan_execution"]["success_rate"] <= 1.0
