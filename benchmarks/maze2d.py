@@ -5,7 +5,8 @@ For every task x training seed, STP is trained once with the task's defaults (ca
 `<task>-<name>-seed<S>` (`stp-arrivals`: trained on the controller's
 arrival-to-arrival episodes with the sparse critic target; `stp-position-weight-10`: x, y
 weighted 10 : 1 in the shortcut loss; `stp-position-weight-1`: the paper's plain MSE,
-AntMaze's cpu-preset default being 30 : 1). Then each planner variant is evaluated on episode
+AntMaze's cpu-preset default being 30 : 1; `stp-id256`: the inverse dynamics on 256
+tuples per step at lr 1e-3). Then each planner variant is evaluated on episode
 seeds --episode-seed .. + episodes - 1 (cached in the run's eval/ folder). The variant
 `iql` is d3rlpy's IQL (IQL's D4RL settings; AntMaze: reward - 1, expectile 0.9,
 temperature 10), trained for --baseline-steps on the same file with the same training seed
@@ -84,6 +85,7 @@ VARIANTS: dict[str, PlannerConfig] = {
     "stp-position-weight-1": PlannerConfig(),
     "stp-position-weight-10": PlannerConfig(),
     "stp-position-weight-30": PlannerConfig(),
+    "stp-id256": PlannerConfig(),
 }
 # Variants trained with other settings: (run-name part, how their config differs).
 TRAININGS: dict[str, tuple[str, dict[str, Any]]] = {
@@ -91,6 +93,8 @@ TRAININGS: dict[str, tuple[str, dict[str, Any]]] = {
     "stp-position-weight-1": ("xy1", {"objective": {"position_weight": 1.0}}),
     "stp-position-weight-10": ("xy10", {"objective": {"position_weight": 10.0}}),
     "stp-position-weight-30": ("xy30", {"objective": {"position_weight": 30.0}}),
+    # h trained on 256 tuples per step at lr 1e-3 (the rest as stp)
+    "stp-id256": ("id256", {"run": {"id_batch_size": 256, "id_lr": 1e-3}}),
 }
 BASELINES = ("iql",)  # d3rlpy baselines, trained on the same files (benchmarks/_d3rlpy.py)
 # Maze2D's reference policies (stp/evaluation/references.py): nothing to train.
@@ -118,6 +122,7 @@ def train_config(
     return resolve_config(
         dataclasses.replace(
             base,
+            **changes.get("run", {}),
             task=task,
             steps=steps,
             seed=seed,

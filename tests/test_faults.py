@@ -363,6 +363,8 @@ def test_ctrl_c_during_training_says_how_to_resume(tiny_data_dir: Path, tmp_path
     ("option", "value", "needed"),
     [
         ("--lr", "inf", "--lr finite and > 0"),
+        ("--id-lr", "0", "--id-lr finite and > 0"),
+        ("--id-batch-size", "0", "--id-batch-size >= 1"),
         ("--grad-clip", "nan", "--grad-clip finite and > 0"),
         ("--ema-decay", "5", "--ema-decay in (0, 1)"),
         ("--weight-decay", "-1", "--weight-decay finite and >= 0"),

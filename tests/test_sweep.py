@@ -108,6 +108,9 @@ def test_variants_that_train_differently_get_their_own_run(tmp_path: Path):
     assert (plain.objective.position_weight, weighted.objective.position_weight) == (1.0, 10.0)
     assert weighted.data == plain.data and arrivals.objective == plain.objective
     assert (plain.data.maze_paths, arrivals.data.maze_paths) == ("goal", "arrivals")
+    h = maze2d.train_config("maze2d-umaze", 1, 100, tmp_path, "stp-id256")
+    assert h.run_dir == tmp_path / "maze2d-umaze-id256-seed1"
+    assert (h.id_batch_size, h.id_lr, plain.id_batch_size, plain.id_lr) == (256, 1e-3, None, None)
     # A planner-only variant plays the default run.
     assert maze2d.train_config("maze2d-umaze", 1, 100, tmp_path, "stp-k1") == plain
 

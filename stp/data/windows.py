@@ -116,9 +116,9 @@ class WindowBatch:
 
     windows: torch.Tensor  # (B, H, obs_dim) clean jump-step windows x_1
     returns: torch.Tensor  # (B,) critic targets scaled to [-1, 1]
-    id_states: torch.Tensor  # (B, obs_dim) s_k for inverse dynamics
-    id_next_states: torch.Tensor  # (B, obs_dim) s_{k+M}
-    id_actions: torch.Tensor  # (B, act_dim) a_k (not normalised)
+    id_states: torch.Tensor  # (B_id, obs_dim) s_k for inverse dynamics
+    id_next_states: torch.Tensor  # (B_id, obs_dim) s_{k+M}
+    id_actions: torch.Tensor  # (B_id, act_dim) a_k (not normalised)
 
 
 class WindowDataset:
@@ -219,11 +219,16 @@ class WindowDataset:
         past = index > self._episode_last[starts][:, None]
         return torch.where(past, self._pad_index[starts][:, None], index)
 
-    def sample(self, batch_size: int, generator: torch.Generator) -> WindowBatch:
+    def sample(
+        self, batch_size: int, generator: torch.Generator, id_batch_size: int | None = None
+    ) -> WindowBatch:
+        """`batch_size` windows and `id_batch_size` (default: as many) inverse-dynamics
+        tuples, each drawn uniformly with replacement."""
         device = self._states.device
         starts = torch.randint(len(self), (batch_size,), generator=generator, device=device)
         windows = self._states[self.window_indices(starts)]
-        pick = torch.randint(len(self._id_steps), (batch_size,), generator=generator, device=device)
+        tuples = id_batch_size or batch_size
+        pick = torch.randint(len(self._id_steps), (tuples,), generator=generator, device=device)
         k = self._id_steps[pick]
         return WindowBatch(
             windows=windows,

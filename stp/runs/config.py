@@ -45,6 +45,10 @@ class TrainConfig:
     steps: int | None = None  # gradient steps; default: the task's train_steps
     batch_size: int = 64  # windows per step and process (torchrun: world size x this in all)
     lr: float = 3e-4  # AdamW learning rate for all three networks
+    # Inverse-dynamics tuples per step and its learning rate; default: batch_size and lr.
+    # h is a small MLP, so a larger batch costs little (AntMaze measurements: design.md).
+    id_batch_size: int | None = None
+    id_lr: float | None = None
     weight_decay: float = 0.0  # AdamW weight decay
     grad_clip: float = 1.0  # global gradient-norm clip per network
     ema_decay: float = 0.995  # EMA of the planner, used for sampling and bootstrap targets
@@ -70,6 +74,8 @@ class TrainConfig:
             "--steps >= 1": self.steps is None or self.steps >= 1,
             "--batch-size >= 2": self.batch_size >= 2,
             "--lr finite and > 0": 0 < self.lr < math.inf,
+            "--id-batch-size >= 1": self.id_batch_size is None or self.id_batch_size >= 1,
+            "--id-lr finite and > 0": self.id_lr is None or 0 < self.id_lr < math.inf,
             "--weight-decay finite and >= 0": 0 <= self.weight_decay < math.inf,
             "--grad-clip finite and > 0": 0 < self.grad_clip < math.inf,
             "--ema-decay in (0, 1)": 0 < self.ema_decay < 1,

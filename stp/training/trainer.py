@@ -169,7 +169,7 @@ def _train(
             disable=not (progress and ranks.writes),
         )
         for step in bar:
-            batch = dataset.sample(config.batch_size, state.generator)
+            batch = dataset.sample(config.batch_size, state.generator, config.id_batch_size)
             losses = train_step(state, batch, config)
             if not math.isfinite(losses["loss"]):
                 kept = (
@@ -383,11 +383,21 @@ def make_optimizer(
     """
     device = next(networks.parameters()).device
     return torch.optim.AdamW(
-        [{"params": p, "name": n} for n, p in networks.trainable_groups().items()],
+        [
+            {"params": p, "name": n, "lr": lr_of(n, config)}
+            for n, p in networks.trainable_groups().items()
+        ],
         lr=config.lr,
         weight_decay=config.weight_decay,
         fused=(fused and device.type in ("cpu", "cuda")) or None,  # others: the loop
     )
+
+
+def lr_of(network: str, config: TrainConfig) -> float:
+    """The learning rate of one network's optimiser group (`id_lr` for h, else `lr`)."""
+    if network == "inverse_dynamics" and config.id_lr is not None:
+        return config.id_lr
+    return config.lr
 
 
 def train_step(state: TrainingState, batch: WindowBatch, config: TrainConfig) -> dict[str, float]:

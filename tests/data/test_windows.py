@@ -176,6 +176,18 @@ def test_sample_shapes_and_consistency(episodes: Episodes) -> None:
     assert set(_rows(ds, many.id_states, raw).tolist()) == valid
 
 
+def test_inverse_dynamics_tuples_have_their_own_batch_size(episodes: Episodes) -> None:
+    ds = WindowDataset(episodes, horizon=3, stride=2, discount=0.5)
+    b = ds.sample(8, torch.Generator().manual_seed(0), id_batch_size=40)
+    assert b.windows.shape[0] == b.returns.shape[0] == 8
+    assert b.id_states.shape[0] == b.id_next_states.shape[0] == b.id_actions.shape[0] == 40
+    # Unset, it is the window batch's, drawn exactly as before the option existed.
+    same = ds.sample(8, torch.Generator().manual_seed(0), id_batch_size=None)
+    plain = ds.sample(8, torch.Generator().manual_seed(0))
+    assert torch.equal(same.id_states, plain.id_states) and same.id_states.shape[0] == 8
+    assert torch.equal(b.windows, plain.windows)  # the windows are drawn first
+
+
 def test_sample_repeatable_with_generator(episodes: Episodes) -> None:
     ds = WindowDataset(episodes, horizon=4, stride=1, discount=0.5)
     a = ds.sample(32, torch.Generator().manual_seed(7))

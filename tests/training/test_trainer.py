@@ -218,6 +218,19 @@ def test_a_checkpoint_without_the_facts_planning_needs_is_refused(tiny_run: Path
         load_run(run_dir)
 
 
+def test_inverse_dynamics_gets_its_own_learning_rate(tiny_config):
+    from stp.models.networks import STPNetworks
+    from stp.runs.config import resolve_config
+    from stp.training.trainer import make_optimizer
+
+    config = resolve_config(dataclasses.replace(tiny_config, id_lr=1e-3))
+    networks = STPNetworks(4, 2, config.horizon, config.model)
+    groups = {g["name"]: g["lr"] for g in make_optimizer(networks, config).param_groups}
+    assert groups == {"shortcut_model": config.lr, "critic": config.lr, "inverse_dynamics": 1e-3}
+    plain = make_optimizer(networks, resolve_config(tiny_config)).param_groups
+    assert {g["lr"] for g in plain} == {tiny_config.lr}
+
+
 def test_fused_adamw_step_matches_the_plain_one(tiny_config: TrainConfig):
     """The fast path (fused AdamW, foreach clipping) takes the plain loop's steps."""
     import copy
