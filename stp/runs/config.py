@@ -45,10 +45,8 @@ class TrainConfig:
     steps: int | None = None  # gradient steps; default: the task's train_steps
     batch_size: int = 64  # windows per step and process (torchrun: world size x this in all)
     lr: float = 3e-4  # AdamW learning rate for all three networks
-    # Inverse-dynamics tuples per step and its learning rate; default: batch_size and lr.
-    # h is a small MLP, so a larger batch costs little (AntMaze measurements: design.md).
-    id_batch_size: int | None = None
-    id_lr: float | None = None
+    id_batch_size: int | None = None  # inverse-dynamics tuples per step; default: batch_size
+    id_lr: float | None = None  # inverse dynamics' learning rate; default: lr
     weight_decay: float = 0.0  # AdamW weight decay
     grad_clip: float = 1.0  # global gradient-norm clip per network
     ema_decay: float = 0.995  # EMA of the planner, used for sampling and bootstrap targets
