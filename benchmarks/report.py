@@ -98,8 +98,10 @@ def condition(record: dict) -> str:
 
 
 def rank(record: dict) -> tuple:
-    """Higher is the better headline: the current rules, the task's steps, more seeds."""
+    """Higher is the better headline: the reported episode seeds (0 on; the others are for
+    choosing settings), the current rules, the task's steps, more seeds."""
     return (
+        record["episode_seeds"].startswith("0.."),
         record.get("starts", "d4rl") == "d4rl",
         record.get("env", "d4rl") == "d4rl",
         record["train_steps"] == get_task(record["task"]).train_steps,
