@@ -112,14 +112,15 @@ def test_the_headline_record_is_the_current_rules_at_the_tasks_steps():
     def record(**fields):
         base = dict(task="maze2d-large", variant="stp", protocol="d4rl", score_mean=1.0,
                     score_se=None, seeds=3, episodes=50, train_steps=24_000,
-                    date="2026-12-14", starts="pointmaze")  # fmt: skip
+                    date="2026-12-14", starts="pointmaze", episode_seeds="0..49")  # fmt: skip
         return {**base, **fields}
 
     old_rule = record(score_mean=207.0)
     short = record(starts="d4rl", train_steps=6000, score_mean=150.0)
     current = record(starts="d4rl", seeds=1, score_mean=200.0)
     other = record(variant="stp-no-psi", starts="d4rl", score_mean=300.0)
-    pick = report.headline([old_rule, short, current, other], "maze2d-large")
-    assert pick is current  # D4RL's starts, then Large's 24k steps, then seeds
+    tuning = record(starts="d4rl", seeds=3, episode_seeds="1000..1049", date="2026-12-15")
+    pick = report.headline([old_rule, short, current, other, tuning], "maze2d-large")
+    assert pick is current  # reported episode seeds, D4RL's starts, Large's 24k, then seeds
     iql = record(variant="iql", score_mean=50.0, train_steps=20_000)
     assert report.baseline_text(iql, current) == "IQL 50.0 (PointMaze starts)"
