@@ -191,6 +191,8 @@ def main() -> None:
         raise SystemExit(f"{task.name}: this benchmark steers the ant; give an AntMaze run")
     if args.save_into is not None and not args.train_steps:
         raise SystemExit("--save-into writes a freshly trained model: give --train-steps too")
+    if args.save_into is not None and RunPaths(args.save_into).checkpoints():
+        raise SystemExit(f"--save-into {args.save_into} holds a run already; name a new folder")
     plan_episodes, episodes = training_episodes(task, config.data)  # h learns from `episodes`
     dataset = training_windows(
         task, config, plan_episodes, normalizer=run.normalizer, id_episodes=episodes
