@@ -14,7 +14,6 @@ from stp.envs.maze import MAZE2D_STARTS
 from stp.evaluation.evaluate import evaluate_run
 from stp.objectives.config import ShortcutObjectiveConfig
 from stp.planning.config import PlannerConfig
-from stp.runs.checkpoint import load_checkpoint
 from stp.runs.config import RunConfig, TrainConfig, resolve_config
 from stp.runs.run_dir import RunPaths, read_config, trained_step
 from stp.tasks import get_task
@@ -29,7 +28,7 @@ def train_or_reuse(config: RunConfig, progress: bool = True, device: str = "cpu"
     one with other settings in the same directory is refused (`resumes`).
     """
     resume = resumes(config)
-    if resume and load_checkpoint(RunPaths(config.run_dir).last)["meta"]["step"] >= config.steps:
+    if resume and trained_step(config.run_dir) >= config.steps:
         return config.run_dir
     train(config, resume=resume, progress=progress, device=device)
     return config.run_dir

@@ -79,9 +79,9 @@ def _maze_expert_actions(task: TaskSpec, obs: np.ndarray, rng: np.random.Generat
 
 def _kitchen_expert_actions(env: gym.Env, task: TaskSpec, rng: np.random.Generator) -> Actions:
     from stp.data.generate.kitchen import KitchenCollection, ordered_plan, scripted_actions
+    from stp.data.kitchen import kitchen_targets
 
-    targets = list(task.env_kwargs["tasks_to_complete"])
-    plan = ordered_plan(targets, rng)
+    plan = ordered_plan(kitchen_targets(task), rng)
     yield from scripted_actions(env.unwrapped, plan, rng, KitchenCollection())
     while True:  # every script has finished: hold still for the rest of the episode
         yield np.zeros(env.action_space.shape)
