@@ -6,7 +6,10 @@ For every task x training seed, STP is trained once with the task's defaults (ca
 arrival-to-arrival episodes with the sparse critic target; `stp-position-weight-10`: x, y
 weighted 10 : 1 in the shortcut loss; `stp-position-weight-1`: the paper's plain MSE,
 AntMaze's cpu-preset default being 30 : 1; `stp-id256`: the inverse dynamics on 256
-tuples per step at lr 1e-3). Then each planner variant is evaluated on episode
+tuples per step at lr 1e-3, AntMaze's default; `stp-id64`: on the planner's 64 windows
+per step at its lr 3e-4, the other domains' default). A training variant joins a planner
+variant by name: `stp-id64-no-warm-start` is the `stp-id64` run played without warm
+start. Then each planner variant is evaluated on episode
 seeds --episode-seed .. + episodes - 1 (cached in the run's eval/ folder). The variant
 `iql` is d3rlpy's IQL (IQL's D4RL settings; AntMaze: reward - 1, expectile 0.9,
 temperature 10), trained for --baseline-steps on the same file with the same training seed
@@ -86,6 +89,7 @@ VARIANTS: dict[str, PlannerConfig] = {
     "stp-position-weight-10": PlannerConfig(),
     "stp-position-weight-30": PlannerConfig(),
     "stp-id256": PlannerConfig(),
+    "stp-id64": PlannerConfig(),
 }
 # Variants trained with other settings: (run-name part, how their config differs).
 TRAININGS: dict[str, tuple[str, dict[str, Any]]] = {
@@ -93,12 +97,43 @@ TRAININGS: dict[str, tuple[str, dict[str, Any]]] = {
     "stp-position-weight-1": ("xy1", {"objective": {"position_weight": 1.0}}),
     "stp-position-weight-10": ("xy10", {"objective": {"position_weight": 10.0}}),
     "stp-position-weight-30": ("xy30", {"objective": {"position_weight": 30.0}}),
-    # h trained on 256 tuples per step at lr 1e-3 (the rest as stp)
+    # h trained on 256 tuples per step at lr 1e-3 (the rest as stp; AntMaze's default)
     "stp-id256": ("id256", {"run": {"id_batch_size": 256, "id_lr": 1e-3}}),
+    # h trained on the planner's 64 windows per step at its lr (the other domains' default)
+    "stp-id64": (
+        "id64",
+        {"run": {"id_batch_size": TrainConfig.batch_size, "id_lr": TrainConfig.lr}},
+    ),
 }
 BASELINES = ("iql",)  # d3rlpy baselines, trained on the same files (benchmarks/_d3rlpy.py)
 # Maze2D's reference policies (stp/evaluation/references.py): nothing to train.
 REFERENCES = ("expert", "random")
+
+
+def split_variant(variant: str) -> tuple[str, PlannerConfig]:
+    """The training (`stp` or a TRAININGS name) and the planner a variant name stands for;
+    `<training>-<planner>` joins the two, e.g. `stp-id64-no-warm-start`."""
+    if variant in VARIANTS:
+        return (variant if variant in TRAININGS else "stp"), VARIANTS[variant]
+    for trained in TRAININGS:
+        planner = "stp-" + variant.removeprefix(trained + "-")
+        if variant.startswith(trained + "-") and planner in VARIANTS and planner not in TRAININGS:
+            return trained, VARIANTS[planner]
+    raise ValueError(
+        f"unknown variant {variant!r}: use one of {', '.join(sorted(VARIANTS))}, "
+        "or a training variant joined to a planner one (e.g. stp-id64-no-warm-start)"
+    )
+
+
+def variant_name(text: str) -> str:
+    """argparse type of --variants: a known or joined variant name."""
+    if text in (*BASELINES, *REFERENCES):
+        return text
+    try:
+        split_variant(text)
+    except ValueError as error:
+        raise argparse.ArgumentTypeError(str(error)) from None
+    return text
 
 
 def train_config(
@@ -184,7 +219,7 @@ def run_sweep(
     planners = [v for v in sweep.variants if v not in (*BASELINES, *REFERENCES)]
 
     def training(variant: str) -> str:
-        return variant if variant in TRAININGS else "stp"
+        return split_variant(variant)[0]
 
     configs = {
         (task, seed, trained): train_config(task, seed, sweep.steps, root(task), trained, base)
@@ -240,7 +275,7 @@ def run_sweep(
                 jobs.submit(
                     evaluated,
                     runs[(task, seed, training(variant))],
-                    dataclasses.replace(VARIANTS[variant]),
+                    dataclasses.replace(split_variant(variant)[1]),
                     sweep.episodes,
                     sweep.episode_seed,
                     device,
@@ -349,7 +384,10 @@ def main() -> None:
         "--variants",
         nargs="+",
         default=["stp"],
-        choices=sorted([*VARIANTS, *BASELINES, *REFERENCES]),
+        type=variant_name,
+        metavar="VARIANT",
+        help=f"{', '.join(sorted([*VARIANTS, *BASELINES, *REFERENCES]))}, or a training "
+        "variant joined to a planner one (stp-id64-no-warm-start)",
     )
     parser.add_argument("--baseline-steps", type=int, default=20_000, help="gradient steps of iql")
     parser.add_argument("--steps", type=int, default=None, help="training steps (task default)")

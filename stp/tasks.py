@@ -53,6 +53,10 @@ class TaskSpec:
     train_steps: int = 6000  # gradient steps when --steps is not given (cpu preset)
     # x, y weight in the shortcut loss under the cpu preset (see ShortcutObjectiveConfig)
     position_weight: float = 1.0
+    # the inverse dynamics' own batch and learning rate when --id-batch-size / --id-lr are
+    # not given (None: the planner's --batch-size / --lr)
+    id_batch_size: int | None = None
+    id_lr: float | None = None
     velocity_dims: tuple[int, ...] = ()  # observation dims zeroed where a plan rests (mazes)
     # Psi's rule when --feasibility-mode is not given (see PlannerConfig.feasibility_mode)
     feasibility_mode: FeasibilityMode = "any"
@@ -222,6 +226,11 @@ def _antmaze_tasks() -> list[TaskSpec]:
                     # the AntMaze position weight").
                     train_steps=24_000,
                     position_weight=30.0,
+                    # h on 256 tuples per step at lr 1e-3: with the planner's 64 at 3e-4
+                    # it follows the plans' subgoals worse; 95.3 against 74.7 on
+                    # medium-play (docs/design.md, "The inverse dynamics' batch").
+                    id_batch_size=256,
+                    id_lr=1e-3,
                     environment="d4rl",
                     # When every candidate touches a wall, the plan clear for the most
                     # tokens wins: chosen on episode seeds 1000..1019 of medium-play and

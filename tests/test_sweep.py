@@ -159,3 +159,15 @@ def test_kitchen_reference_records_say_their_data_are_scripted(
     assert record["success_rate"] is None  # the kitchen reports no success
     assert "starts" not in record and "env" not in record
     assert list(tmp_path.iterdir()) == []  # nothing trained, nothing generated
+
+
+def test_a_training_variant_joins_a_planner_variant_by_name(tmp_path: Path):
+    trained, planner = maze2d.split_variant("stp-id64-no-warm-start")
+    assert trained == "stp-id64" and planner == maze2d.VARIANTS["stp-no-warm-start"]
+    assert maze2d.split_variant("stp-k1") == ("stp", maze2d.VARIANTS["stp-k1"])
+    h = maze2d.train_config("antmaze-medium-play", 0, 100, tmp_path, trained)
+    assert h.run_dir == tmp_path / "antmaze-medium-play-id64-seed0"
+    assert (h.id_batch_size, h.id_lr) == (TrainConfig.batch_size, TrainConfig.lr)
+    for unknown in ("stp-id64-id256", "stp-id64-arrivals", "stp-id64-nothing"):
+        with pytest.raises(ValueError, match="unknown variant"):
+            maze2d.split_variant(unknown)

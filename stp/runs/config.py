@@ -45,8 +45,9 @@ class TrainConfig:
     steps: int | None = None  # gradient steps; default: the task's train_steps
     batch_size: int = 64  # windows per step and process (torchrun: world size x this in all)
     lr: float = 3e-4  # AdamW learning rate for all three networks
-    id_batch_size: int | None = None  # inverse-dynamics tuples per step; default: batch_size
-    id_lr: float | None = None  # inverse dynamics' learning rate; default: lr
+    # inverse-dynamics tuples per step; default: the task's (AntMaze 256), else batch_size
+    id_batch_size: int | None = None
+    id_lr: float | None = None  # inverse dynamics' learning rate; default: the task's, else lr
     weight_decay: float = 0.0  # AdamW weight decay
     grad_clip: float = 1.0  # global gradient-norm clip per network
     ema_decay: float = 0.995  # EMA of the planner, used for sampling and bootstrap targets
@@ -178,6 +179,8 @@ def resolve_config(config: TrainConfig) -> RunConfig:
             "run_dir": config.run_dir
             or Path("runs") / f"{config.task}-{config.preset}-seed{config.seed}",
             "objective": dataclasses.replace(config.objective, position_weight=weight),
+            "id_batch_size": config.id_batch_size or task.id_batch_size,
+            "id_lr": config.id_lr or task.id_lr,
         }
     )
 
