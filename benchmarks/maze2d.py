@@ -10,10 +10,10 @@ tuples per step at lr 1e-3, AntMaze's default; `stp-id64`: on the planner's 64 w
 per step at its lr 3e-4, the other domains' default). A training variant joins a planner
 variant by name: `stp-id64-no-warm-start` is the `stp-id64` run played without warm
 start. Then each planner variant is evaluated on episode
-seeds --episode-seed .. + episodes - 1 (cached in the run's eval/ folder). The variant
-`iql` is d3rlpy's IQL (IQL's D4RL settings; AntMaze: reward - 1, expectile 0.9,
-temperature 10), trained for --baseline-steps on the same file with the same training seed
-and rolled out on the same episode seeds by the same loop (needs `bash
+seeds --episode-seed .. + episodes - 1 (cached in the run's eval/ folder). The variants
+`bc` and `iql` are d3rlpy's BC and IQL (IQL's D4RL settings; AntMaze: reward - 1,
+expectile 0.9, temperature 10), each trained for --baseline-steps on the same file with
+the same training seed and rolled out on the same episode seeds by the same loop (needs `bash
 benchmarks/setup_d3rlpy.sh`). The variants `expert` and `random` are the reference
 policies (Maze2D's waypoint expert, the Kitchen's scripted controllers doing the four
 targets, and uniform actions) on the same episode seeds. A variant's
@@ -105,7 +105,7 @@ TRAININGS: dict[str, tuple[str, dict[str, Any]]] = {
         {"run": {"id_batch_size": TrainConfig.batch_size, "id_lr": TrainConfig.lr}},
     ),
 }
-BASELINES = ("iql",)  # d3rlpy baselines, trained on the same files (benchmarks/_d3rlpy.py)
+BASELINES = ("bc", "iql")  # d3rlpy baselines, trained on the same files (benchmarks/_d3rlpy.py)
 # Maze2D's reference policies (stp/evaluation/references.py): nothing to train.
 REFERENCES = ("expert", "random")
 
@@ -389,7 +389,9 @@ def main() -> None:
         help=f"{', '.join(sorted([*VARIANTS, *BASELINES, *REFERENCES]))}, or a training "
         "variant joined to a planner one (stp-id64-no-warm-start)",
     )
-    parser.add_argument("--baseline-steps", type=int, default=20_000, help="gradient steps of iql")
+    parser.add_argument(
+        "--baseline-steps", type=int, default=20_000, help="gradient steps of bc and iql"
+    )
     parser.add_argument("--steps", type=int, default=None, help="training steps (task default)")
     parser.add_argument("--episodes", type=int, default=50)
     parser.add_argument(

@@ -62,8 +62,9 @@ def test_a_tiny_sweep_on_ray_gives_the_records_of_a_local_one(
     ]
 
 
-def test_the_iql_variant_gives_records_beside_stp_s_from_its_cached_evaluations(
-    tiny_config: TrainConfig, tmp_path: Path, monkeypatch: pytest.MonkeyPatch
+@pytest.mark.parametrize("algo", ["bc", "iql"])
+def test_a_baseline_variant_gives_records_beside_stp_s_from_its_cached_evaluations(
+    algo: str, tiny_config: TrainConfig, tmp_path: Path, monkeypatch: pytest.MonkeyPatch
 ):
     import numpy as np
     from _d3rlpy import BaselineResult
@@ -81,15 +82,15 @@ def test_the_iql_variant_gives_records_beside_stp_s_from_its_cached_evaluations(
         return BaselineResult(summarize(task, rewards, np.ones(episodes, bool)), 1.0, 0.0)
 
     monkeypatch.setattr(maze2d, "evaluate_baseline", fake_baseline)
-    sweep = maze2d.Sweep(["maze2d-umaze"], [0, 1], ["iql"], 20, 2, 1000, tmp_path, 300)
+    sweep = maze2d.Sweep(["maze2d-umaze"], [0, 1], [algo], 20, 2, 1000, tmp_path, 300)
     records = maze2d.run_sweep(sweep, LocalJobs(), base=tiny_config)
     again = maze2d.run_sweep(sweep, LocalJobs(), base=tiny_config)  # from the cache
 
-    assert calls == [("maze2d-umaze", "iql", 300, s, 2, 1000) for s in (0, 1)]
+    assert calls == [("maze2d-umaze", algo, 300, s, 2, 1000) for s in (0, 1)]
     assert records == again
     assert [(r["variant"], r["protocol"], r["seeds"]) for r in records] == [
-        ("iql", "d4rl", 2),
-        ("iql", "sticky", 2),
+        (algo, "d4rl", 2),
+        (algo, "sticky", 2),
     ]
     expected = [task.normalize_score(10 + s) for s in (0, 1)]
     assert records[0]["per_seed"] == [round(v, 2) for v in expected]
