@@ -3,7 +3,7 @@
 D4RL's maze2d score is the number of steps spent within 0.5 of the goal, so every step
 before arrival (or after leaving) costs score. For each evaluation episode this reads its
 start cell (the environment reset with the episode's seed, as the evaluation reset it),
-the run's per-episode return from its evaluation JSON (`benchmarks/maze2d.py` writes
+the run's per-episode return from its evaluation JSON (`benchmarks/sweep.py` writes
 them), and the waypoint expert's return on the same start. It prints, per start cell,
 the mean steps off the goal of STP (over training seeds and episodes) and of the
 expert, and the share of STP's lost score that cell accounts for.

@@ -138,7 +138,7 @@ def command(record: dict, domain: str) -> str:
         return record["command"]
     seeds = " ".join(str(s) for s in range(record["seeds"]))
     first = record["episode_seeds"].split("..")[0]
-    line = f"python benchmarks/maze2d.py --tasks {record['task']} --seeds {seeds}"
+    line = f"python benchmarks/sweep.py --tasks {record['task']} --seeds {seeds}"
     line += f" --episodes {record['episodes']} --variants {record['variant']}"
     trained_here = record["variant"] not in BASELINES and record.get("preset") == "cpu"
     if trained_here and record["train_steps"] != get_task(record["task"]).train_steps:

@@ -1,8 +1,10 @@
-"""The benchmark harness's Maze2D sweep on a local Ray instance: same records as without Ray."""
+"""The benchmark sweep (benchmarks/sweep.py): its variants, records and cache, and on a local
+Ray instance the same records as without Ray."""
 
 from __future__ import annotations
 
 import dataclasses
+import json
 import sys
 from pathlib import Path
 from typing import Any
@@ -14,8 +16,8 @@ from stp.runs.config import TrainConfig
 ray = pytest.importorskip("ray")
 sys.path.insert(0, str(Path(__file__).resolve().parents[1] / "benchmarks"))
 
-import maze2d  # noqa: E402
-from _sweep import LocalJobs, Needs, RayJobs  # noqa: E402
+import sweep as sweeps  # noqa: E402
+from _jobs import LocalJobs, Needs, RayJobs  # noqa: E402
 
 
 class CountedRayJobs(RayJobs):
@@ -36,13 +38,13 @@ def test_a_tiny_sweep_on_ray_gives_the_records_of_a_local_one(
 ):
     base = dataclasses.replace(tiny_config, checkpoint_every=20)
     variants = ["stp-k1", "stp-k1-no-warm-start"]  # K = 1: the quickest evaluations
-    sweep = maze2d.Sweep(["maze2d-umaze"], [0, 1], variants, 20, 1, 0, tmp_path / "ray")
+    sweep = sweeps.Sweep(["maze2d-umaze"], [0, 1], variants, 20, 1, 0, tmp_path / "ray")
     jobs = CountedRayJobs(num_cpus=2, include_dashboard=False)
     try:
-        on_ray = maze2d.run_sweep(sweep, jobs, "cpu", Needs(cpus=1), base)
+        on_ray = sweeps.run_sweep(sweep, jobs, "cpu", Needs(cpus=1), base)
     finally:
         jobs.close()
-    here = maze2d.run_sweep(
+    here = sweeps.run_sweep(
         dataclasses.replace(sweep, root=tmp_path / "local"), LocalJobs(), base=base
     )
 
@@ -81,10 +83,10 @@ def test_a_baseline_variant_gives_records_beside_stp_s_from_its_cached_evaluatio
         rewards[:, -(10 + seed) :] = 1.0  # seed s: the last 10 + s steps rewarded
         return BaselineResult(summarize(task, rewards, np.ones(episodes, bool)), 1.0, 0.0)
 
-    monkeypatch.setattr(maze2d, "evaluate_baseline", fake_baseline)
-    sweep = maze2d.Sweep(["maze2d-umaze"], [0, 1], [algo], 20, 2, 1000, tmp_path, 300)
-    records = maze2d.run_sweep(sweep, LocalJobs(), base=tiny_config)
-    again = maze2d.run_sweep(sweep, LocalJobs(), base=tiny_config)  # from the cache
+    monkeypatch.setattr(sweeps, "evaluate_baseline", fake_baseline)
+    sweep = sweeps.Sweep(["maze2d-umaze"], [0, 1], [algo], 20, 2, 1000, tmp_path, 300)
+    records = sweeps.run_sweep(sweep, LocalJobs(), base=tiny_config)
+    again = sweeps.run_sweep(sweep, LocalJobs(), base=tiny_config)  # from the cache
 
     assert calls == [("maze2d-umaze", algo, 300, s, 2, 1000) for s in (0, 1)]
     assert records == again
@@ -100,20 +102,20 @@ def test_a_baseline_variant_gives_records_beside_stp_s_from_its_cached_evaluatio
 
 
 def test_variants_that_train_differently_get_their_own_run(tmp_path: Path):
-    plain = maze2d.train_config("maze2d-umaze", 1, 100, tmp_path)
-    weighted = maze2d.train_config("maze2d-umaze", 1, 100, tmp_path, "stp-position-weight-10")
-    arrivals = maze2d.train_config("maze2d-umaze", 1, 100, tmp_path, "stp-arrivals")
+    plain = sweeps.train_config("maze2d-umaze", 1, 100, tmp_path)
+    weighted = sweeps.train_config("maze2d-umaze", 1, 100, tmp_path, "stp-position-weight-10")
+    arrivals = sweeps.train_config("maze2d-umaze", 1, 100, tmp_path, "stp-arrivals")
     assert plain.run_dir == tmp_path / "maze2d-umaze-seed1"
     assert weighted.run_dir == tmp_path / "maze2d-umaze-xy10-seed1"
     assert arrivals.run_dir == tmp_path / "maze2d-umaze-arrivals-seed1"
     assert (plain.objective.position_weight, weighted.objective.position_weight) == (1.0, 10.0)
     assert weighted.data == plain.data and arrivals.objective == plain.objective
     assert (plain.data.maze_paths, arrivals.data.maze_paths) == ("goal", "arrivals")
-    h = maze2d.train_config("maze2d-umaze", 1, 100, tmp_path, "stp-id256")
+    h = sweeps.train_config("maze2d-umaze", 1, 100, tmp_path, "stp-id256")
     assert h.run_dir == tmp_path / "maze2d-umaze-id256-seed1"
     assert (h.id_batch_size, h.id_lr, plain.id_batch_size, plain.id_lr) == (256, 1e-3, None, None)
     # A planner-only variant plays the default run.
-    assert maze2d.train_config("maze2d-umaze", 1, 100, tmp_path, "stp-k1") == plain
+    assert sweeps.train_config("maze2d-umaze", 1, 100, tmp_path, "stp-k1") == plain
 
 
 def test_records_merge_by_start_rule_and_environment(tmp_path: Path):
@@ -124,10 +126,10 @@ def test_records_merge_by_start_rule_and_environment(tmp_path: Path):
             "episode_seeds": "0..49", "train_steps": 6000}  # fmt: skip
     old = {**base, "starts": "pointmaze", "score_mean": 144.7}
     ant = {**base, "task": "antmaze-medium-play", "env": "d4rl", "score_mean": 74.7}
-    maze2d.merge([old, ant], path)
-    maze2d.merge([{**base, "starts": "d4rl", "score_mean": 150.0}], path)
-    maze2d.merge([{**base, "starts": "d4rl", "score_mean": 154.8}], path)
-    records = maze2d.json.loads(path.read_text())
+    sweeps.merge([old, ant], path)
+    sweeps.merge([{**base, "starts": "d4rl", "score_mean": 150.0}], path)
+    sweeps.merge([{**base, "starts": "d4rl", "score_mean": 154.8}], path)
+    records = json.loads(path.read_text())
     scores = {(r["task"], r.get("starts")): r["score_mean"] for r in records}
     assert scores == {
         ("maze2d-umaze", "pointmaze"): 144.7,
@@ -152,9 +154,9 @@ def test_kitchen_reference_records_say_their_data_are_scripted(
         rewards[:, :3] = 1.0  # three targets done in every episode
         return summarize(task, rewards, np.zeros(episodes, bool))
 
-    monkeypatch.setattr(maze2d, "reference_summary", fake_reference)
-    sweep = maze2d.Sweep(["kitchen-mixed"], [0], ["expert"], None, 2, 0, tmp_path)
-    (record,) = maze2d.run_sweep(sweep, LocalJobs())
+    monkeypatch.setattr(sweeps, "reference_summary", fake_reference)
+    sweep = sweeps.Sweep(["kitchen-mixed"], [0], ["expert"], None, 2, 0, tmp_path)
+    (record,) = sweeps.run_sweep(sweep, LocalJobs())
     assert record["variant"] == "expert" and record["preset"] == "reference"
     assert record["data"] == "scripted" and record["score_mean"] == 75.0
     assert record["success_rate"] is None  # the kitchen reports no success
@@ -163,12 +165,12 @@ def test_kitchen_reference_records_say_their_data_are_scripted(
 
 
 def test_a_training_variant_joins_a_planner_variant_by_name(tmp_path: Path):
-    trained, planner = maze2d.split_variant("stp-id64-no-warm-start")
-    assert trained == "stp-id64" and planner == maze2d.VARIANTS["stp-no-warm-start"]
-    assert maze2d.split_variant("stp-k1") == ("stp", maze2d.VARIANTS["stp-k1"])
-    h = maze2d.train_config("antmaze-medium-play", 0, 100, tmp_path, trained)
+    trained, planner = sweeps.split_variant("stp-id64-no-warm-start")
+    assert trained == "stp-id64" and planner == sweeps.VARIANTS["stp-no-warm-start"]
+    assert sweeps.split_variant("stp-k1") == ("stp", sweeps.VARIANTS["stp-k1"])
+    h = sweeps.train_config("antmaze-medium-play", 0, 100, tmp_path, trained)
     assert h.run_dir == tmp_path / "antmaze-medium-play-id64-seed0"
     assert (h.id_batch_size, h.id_lr) == (TrainConfig.batch_size, TrainConfig.lr)
     for unknown in ("stp-id64-id256", "stp-id64-arrivals", "stp-id64-nothing"):
         with pytest.raises(ValueError, match="unknown variant"):
-            maze2d.split_variant(unknown)
+            sweeps.split_variant(unknown)

@@ -1,4 +1,4 @@
-"""Maze2D, AntMaze and Kitchen over training seeds: STP's defaults and its ablations.
+"""Tasks over training seeds: STP's defaults, its ablations, baselines and references.
 
 For every task x training seed, STP is trained once with the task's defaults (cached under
 --root as `<task>-seed<S>`); a variant that trains differently gets its own run,
@@ -26,9 +26,9 @@ kitchen.json, whose records say `data: "scripted"`), one
 per (task, variant, protocol, episode seeds, training steps, AntMaze environment, Maze2D
 start rule), replacing older ones.
 
-    python benchmarks/maze2d.py --tasks maze2d-medium --seeds 0 1 2 --episodes 50 \\
+    python benchmarks/sweep.py --tasks maze2d-medium --seeds 0 1 2 --episodes 50 \\
         --variants stp stp-no-warm-start stp-no-psi stp-k1-no-warm-start
-    python benchmarks/maze2d.py --tasks antmaze-medium-play --seeds 0 1 2 \\
+    python benchmarks/sweep.py --tasks antmaze-medium-play --seeds 0 1 2 \\
         --variants stp stp-no-warm-start
 
 The sweep is a set of jobs: one per task's data, one training per (task, seed, pipeline)
@@ -52,8 +52,8 @@ from typing import Any
 import numpy as np
 from _common import OUT, over_seeds, table
 from _d3rlpy import baseline_dir, evaluate_baseline
+from _jobs import LocalJobs, Needs, RayJobs
 from _stp_runs import evaluated, train_or_reuse
-from _sweep import LocalJobs, Needs, RayJobs
 
 from stp.data.generation import generate_if_missing
 from stp.envs.maze import MAZE2D_STARTS
