@@ -6,7 +6,7 @@ For every task x training seed, STP is trained once with the task's defaults (ca
 arrival-to-arrival episodes with the sparse critic target; `stp-position-weight-10`: x, y
 weighted 10 : 1 in the shortcut loss; `stp-position-weight-1`: the paper's plain MSE,
 AntMaze's cpu-preset default being 30 : 1; `stp-id256`: the inverse dynamics on 256
-tuples per step at lr 1e-3, AntMaze's default; `stp-id64`: on the planner's 64 windows
+tuples per step at lr 1e-3, AntMaze's and Kitchen's default; `stp-id64`: on the planner's 64 windows
 per step at its lr 3e-4, the other domains' default). A training variant joins a planner
 variant by name: `stp-id64-no-warm-start` is the `stp-id64` run played without warm
 start. Then each planner variant is evaluated on episode
@@ -97,7 +97,7 @@ TRAININGS: dict[str, tuple[str, dict[str, Any]]] = {
     "stp-position-weight-1": ("xy1", {"objective": {"position_weight": 1.0}}),
     "stp-position-weight-10": ("xy10", {"objective": {"position_weight": 10.0}}),
     "stp-position-weight-30": ("xy30", {"objective": {"position_weight": 30.0}}),
-    # h trained on 256 tuples per step at lr 1e-3 (the rest as stp; AntMaze's default)
+    # h trained on 256 tuples per step at lr 1e-3 (the rest as stp; AntMaze's and Kitchen's default)
     "stp-id256": ("id256", {"run": {"id_batch_size": 256, "id_lr": 1e-3}}),
     # h trained on the planner's 64 windows per step at its lr (the other domains' default)
     "stp-id64": (

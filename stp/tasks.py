@@ -317,6 +317,12 @@ def _kitchen_tasks() -> list[TaskSpec]:
                 env_kwargs={"tasks_to_complete": kitchen_goal},
                 # FrankaKitchen-v1 reports completed subtasks, not info["success"].
                 reports_success=False,
+                # h on 256 tuples per step at lr 1e-3, as AntMaze's: walking the data's own
+                # subgoals it completes as many targets as the data did, against a quarter
+                # of them on the planner's 64 at 3e-4 (docs/design.md, "The inverse
+                # dynamics' batch").
+                id_batch_size=256,
+                id_lr=1e-3,
             )
         )
     return tasks
