@@ -1,6 +1,6 @@
-"""Can a run's inverse dynamics steer the ant? h(s_k, s_{k+M}) in closed loop on data states.
+"""Can a run's inverse dynamics steer? h(s_k, s_{k+M}) in closed loop on data states.
 
-AntMaze only. Starts the environment in states taken from the run's training data (where
+AntMaze: starts the environment in states taken from the run's training data (where
 the data's ant covers at least `--min-move` in `--follow` steps: standing still says
 nothing about steering) and, for `--follow` steps, acts with a_t = h(s_t, s_{k0+t+M}),
 s_{k0+t+M} being the data's state M steps ahead of where the data was at time t: the
@@ -9,6 +9,11 @@ data went, beside three yardsticks: standing still (zero actions), replaying the
 own actions (what the simulator's chaos allows), and with `--behaviour` the SAC ant that
 collected the data, walking towards the same subgoals' x, y. Also the models' open-loop
 mean squared error on training tuples (the data's action noise is N(0, 0.2^2)).
+
+Kitchen: plays the first `--starts` episodes of the data from the environment's reset
+(where D4RL's and the generated episodes begin) under D4RL's protocol, acting with
+a_t = h(s_t, s_{t+M}), s_{t+M} the episode's own state M steps on, and reports the
+targets completed per episode, beside zero actions and the data's own actions.
 
 `--train-steps S` also trains a fresh inverse dynamics model for S steps (`--batch-size`,
 `--lr`, `--hidden`, `--layers`; `--target xy` gives it the subgoal's x, y only) on the
@@ -41,6 +46,7 @@ from stp.models.inverse_dynamics import InverseDynamics
 from stp.objectives.inverse_dynamics import inverse_dynamics_loss
 from stp.runs.checkpoint import load_checkpoint, save_checkpoint
 from stp.runs.run_dir import RunPaths, TrainedRun, load_run, read_config
+from stp.tasks import TaskSpec
 from stp.training.trainer import training_episodes, training_windows
 
 # (raw state (D,), raw subgoal (D,), data index of the step) -> action
@@ -71,6 +77,32 @@ def follow_data(
             errors[name].append(float(np.linalg.norm(obs[:2] - data[k0 + follow, :2])))
     env.close()
     return {name: float(np.mean(e)) for name, e in errors.items()}
+
+
+def follow_kitchen_episodes(
+    policies: dict[str, Policy], episodes: Episodes, count: int, stride: int, task: TaskSpec
+) -> dict[str, float]:
+    """Mean targets completed (D4RL's protocol) over the data's first `count` episodes,
+    each played from the reset towards the episode's own states, per policy."""
+    env = task.make_env()
+    low, high = env.action_space.low, env.action_space.high
+    data = episodes.observations.astype(np.float64)
+    completed: dict[str, list[float]] = {name: [] for name in policies}
+    for i in range(min(count, len(episodes.starts))):
+        start, length = int(episodes.starts[i]), int(episodes.lengths[i])
+        for name, policy in policies.items():
+            obs, _ = env.reset(seed=i)
+            total = 0.0
+            for t in range(min(length - 1, task.episode_length)):
+                subgoal = data[start + min(t + stride, length - 1)]
+                action = policy(np.asarray(obs, dtype=np.float64), subgoal, start + t)
+                obs, reward, terminated, truncated, _ = env.step(np.clip(action, low, high))
+                total += float(reward)
+                if terminated or truncated:
+                    break
+            completed[name].append(total)
+    env.close()
+    return {name: float(np.mean(c)) for name, c in completed.items()}
 
 
 def model_subgoal(states: torch.Tensor, targets: torch.Tensor, target: str) -> torch.Tensor:
@@ -166,7 +198,9 @@ def main() -> None:
         description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter
     )
     parser.add_argument("run_dir", type=Path)
-    parser.add_argument("--starts", type=int, default=30, help="data states to start from")
+    parser.add_argument(
+        "--starts", type=int, default=30, help="data states (Kitchen: episodes) to start from"
+    )
     parser.add_argument("--follow", type=int, default=50, help="steps to follow the data")
     parser.add_argument("--min-move", type=float, default=1.0, help="x, y the data covers")
     parser.add_argument("--seed", type=int, default=0)
@@ -187,8 +221,10 @@ def main() -> None:
     args.hidden = args.hidden or config.model.id_hidden
     args.layers = args.layers or config.model.id_layers
     task = run.task
-    if task.domain != "antmaze":
-        raise SystemExit(f"{task.name}: this benchmark steers the ant; give an AntMaze run")
+    if task.domain not in ("antmaze", "kitchen"):
+        raise SystemExit(f"{task.name}: give an AntMaze or Kitchen run")
+    if args.behaviour and task.domain != "antmaze":
+        raise SystemExit("--behaviour is the collecting SAC ant: AntMaze only")
     if args.save_into is not None and not args.train_steps:
         raise SystemExit("--save-into writes a freshly trained model: give --train-steps too")
     if args.save_into is not None and RunPaths(args.save_into).checkpoints():
@@ -198,7 +234,6 @@ def main() -> None:
         task, config, plan_episodes, normalizer=run.normalizer, id_episodes=episodes
     )
     generator = torch.Generator().manual_seed(args.seed)
-    starts = moving_starts(episodes, args.follow, run.stride, args.min_move, args.starts, args.seed)
 
     models: dict[str, tuple[nn.Module, str]] = {
         f"run's inverse dynamics (step {run.step})": (run.networks.inverse_dynamics, "state")
@@ -221,20 +256,26 @@ def main() -> None:
         policies["behaviour ant"] = behaviour_policy(args.ant_seed)
     policies.update({name: model_policy(m, run, target) for name, (m, target) in models.items()})
     began = time.perf_counter()
-    errors = follow_data(policies, episodes, starts, run.stride, args.follow, task.maze or "")
-    xy = episodes.observations[:, :2]
-    report = {
-        "run": str(args.run_dir),
-        "follow": args.follow,
-        "starts": args.starts,
-        "data_move": float(np.linalg.norm(xy[starts + args.follow] - xy[starts], axis=-1).mean()),
-        "xy_error_after_follow": errors,
-        "open_loop_mse": {
+    report: dict = {"run": str(args.run_dir), "starts": args.starts}
+    if task.domain == "kitchen":
+        report["targets_completed"] = follow_kitchen_episodes(
+            policies, episodes, args.starts, run.stride, task
+        )
+    else:
+        starts = moving_starts(
+            episodes, args.follow, run.stride, args.min_move, args.starts, args.seed
+        )
+        errors = follow_data(policies, episodes, starts, run.stride, args.follow, task.maze or "")
+        xy = episodes.observations[:, :2]
+        moved = np.linalg.norm(xy[starts + args.follow] - xy[starts], axis=-1).mean()
+        report.update(follow=args.follow, data_move=float(moved), xy_error_after_follow=errors)
+    report.update(
+        open_loop_mse={
             name: open_loop_mse(m, dataset, generator, target)
             for name, (m, target) in models.items()
         },
-        "seconds": round(time.perf_counter() - began, 1),
-    }
+        seconds=round(time.perf_counter() - began, 1),
+    )
     if fresh is not None and args.save_into is not None:
         report["saved_into"] = str(args.save_into)
     print(json.dumps(report, indent=2))

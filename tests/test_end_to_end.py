@@ -170,3 +170,28 @@ def test_antmaze_train_then_evaluate(tmp_path, tiny_config: TrainConfig, monkeyp
     assert (copy / "checkpoints" / "last.pt").is_file() and (copy / "config.json").is_file()
     assert reports["plan_execution"]["executor"] == "behaviour"
     assert 0.0 <= reports["plan_execution"]["success_rate"] <= 1.0
+
+
+def test_the_inverse_dynamics_diagnostic_plays_kitchen_episodes(
+    user_data, tmp_path, monkeypatch, capsys
+):
+    """On a Kitchen run, diagnostics/inverse_dynamics.py plays the data's episodes from the
+    reset and counts the targets each way of acting completes."""
+    run_dir = tmp_path / "run"
+    main(["train", "kitchen-partial", "--steps", "2", "--batch-size", "4", "--run-dir",
+          str(run_dir), "--data.path", str(user_data.d4rl_file("kitchen-partial"))])  # fmt: skip
+    capsys.readouterr()
+    args = ["--starts", "2", "--train-steps", "2", "--batch-size", "4"]
+    monkeypatch.setattr("sys.argv", ["inverse_dynamics", str(run_dir), *args])
+    runpy.run_path(str(REPO / "diagnostics" / "inverse_dynamics.py"), run_name="__main__")
+    printed = capsys.readouterr().out
+    report = json.loads(printed[printed.index("{") :])
+    completed = report["targets_completed"]
+    assert set(completed) == {
+        "zero actions",
+        "data's own actions",
+        "run's inverse dynamics (step 2)",
+        "fresh (2 x 4, lr 0.001, state)",
+    }
+    assert all(0.0 <= v <= 4.0 for v in completed.values())
+    assert "xy_error_after_follow" not in report
