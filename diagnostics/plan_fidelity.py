@@ -1,10 +1,12 @@
-"""Do a run's sampled plans move like its data? x, y of plans against the windows they start from.
+"""Do a run's sampled plans move like its data? Positions of plans against the windows they
+start from.
 
 Draws windows from the run's own training data, samples plans from noise (K steps, no
-warm start) conditioned on each window's first state, and compares the plans' x, y with
-the windows': the move from s_k at a few tokens, the error against the data at each,
-and the mean move per token. A model whose plans follow its data moves about as far as
-the data does; one whose positions are not tied to s_k jumps farther.
+warm start) conditioned on each window's first state, and compares the plans' positions
+with the windows' (x, y in the mazes, the robot's 9 joint positions in the Kitchen): the
+move from s_k at a few tokens, the error against the data at each, and the mean move
+per token. A model whose plans follow its data moves about as far as the data does; one
+whose positions are not tied to s_k jumps farther.
 
     python diagnostics/plan_fidelity.py runs/antmaze/antmaze-medium-play-seed0
 """
@@ -18,9 +20,12 @@ from pathlib import Path
 import numpy as np
 import torch
 
+from stp.envs.kitchen import FRANKA_ROBOT_POSITIONS
 from stp.planning.sampler import sample_plans
 from stp.runs.run_dir import load_run, read_config
 from stp.training.trainer import training_episodes, training_windows
+
+ROBOT_JOINTS = FRANKA_ROBOT_POSITIONS.stop  # the Kitchen state's first 9 dims: the arm and hand
 
 
 def main() -> None:
@@ -49,8 +54,9 @@ def main() -> None:
             run.step_conditioned,
             min_trained_step=run.min_trained_step,
         )
-    data_xy = run.normalizer.unnormalize(windows)[..., :2].numpy()
-    plan_xy = run.normalizer.unnormalize(plans)[..., :2].numpy()
+    dims = ROBOT_JOINTS if task.domain == "kitchen" else 2  # the state's leading positions
+    data_xy = run.normalizer.unnormalize(windows)[..., :dims].numpy()
+    plan_xy = run.normalizer.unnormalize(plans)[..., :dims].numpy()
     rows = []
     for k in sorted({1, 2, 5, 10, run.horizon // 2, run.horizon - 1}):
         rows.append(
@@ -65,8 +71,8 @@ def main() -> None:
         "data": float(np.linalg.norm(np.diff(data_xy, axis=1), axis=-1).mean()),
         "plans": float(np.linalg.norm(np.diff(plan_xy, axis=1), axis=-1).mean()),
     }
-    print(json.dumps({"run": str(args.run_dir), "step": run.step, "tokens": rows,
-                      "mean_move_per_token": per_token}, indent=2))  # fmt: skip
+    print(json.dumps({"run": str(args.run_dir), "step": run.step, "position_dims": dims,
+                      "tokens": rows, "mean_move_per_token": per_token}, indent=2))  # fmt: skip
 
 
 if __name__ == "__main__":

@@ -172,11 +172,10 @@ def test_antmaze_train_then_evaluate(tmp_path, tiny_config: TrainConfig, monkeyp
     assert 0.0 <= reports["plan_execution"]["success_rate"] <= 1.0
 
 
-def test_the_inverse_dynamics_diagnostic_plays_kitchen_episodes(
-    user_data, tmp_path, monkeypatch, capsys
-):
+def test_the_diagnostics_take_a_kitchen_run_apart(user_data, tmp_path, monkeypatch, capsys):
     """On a Kitchen run, diagnostics/inverse_dynamics.py plays the data's episodes from the
-    reset and counts the targets each way of acting completes."""
+    reset and counts the targets each way of acting completes; plan_fidelity.py compares
+    the robot's joint positions."""
     run_dir = tmp_path / "run"
     main(["train", "kitchen-partial", "--steps", "2", "--batch-size", "4", "--run-dir",
           str(run_dir), "--data.path", str(user_data.d4rl_file("kitchen-partial"))])  # fmt: skip
@@ -195,3 +194,10 @@ def test_the_inverse_dynamics_diagnostic_plays_kitchen_episodes(
     }
     assert all(0.0 <= v <= 4.0 for v in completed.values())
     assert "xy_error_after_follow" not in report
+
+    monkeypatch.setattr("sys.argv", ["plan_fidelity", str(run_dir), "--windows", "4"])
+    runpy.run_path(str(REPO / "diagnostics" / "plan_fidelity.py"), run_name="__main__")
+    printed = capsys.readouterr().out
+    fidelity = json.loads(printed[printed.index("{") :])
+    assert fidelity["position_dims"] == 9  # the arm's 7 joints and the hand's 2
+    assert all(row["data_move"] >= 0.0 for row in fidelity["tokens"])
