@@ -17,6 +17,7 @@ import torch
 
 from stp.data.generation import default_num_transitions
 from stp.data.paths import generated_dataset_path
+from stp.envs.kitchen import KITCHEN_STATE_DIM
 from stp.envs.rollout import rollout
 from stp.evaluation.scores import ScoreSummary, summarize
 from stp.tasks import get_task
@@ -68,6 +69,8 @@ def trained_policy(task_name: str, algo: str, steps: int, seed: int, root: Path)
         command = [str(D3RLPY_PYTHON), "benchmarks/d3rlpy_train.py", "--data", str(data)]
         command += ["--algo", algo, "--steps", str(steps), "--seed", str(seed)]
         command += ["--antmaze"] if task.domain == "antmaze" else []
+        # D4RL's 60-dim kitchen rows end in a constant goal vector the environment omits
+        command += ["--state-dims", str(KITCHEN_STATE_DIM)] if task.domain == "kitchen" else []
         subprocess.run([*command, "--out", str(out)], check=True)
     return out
 

@@ -174,3 +174,18 @@ def test_a_training_variant_joins_a_planner_variant_by_name(tmp_path: Path):
     for unknown in ("stp-id64-id256", "stp-id64-arrivals", "stp-id64-nothing"):
         with pytest.raises(ValueError, match="unknown variant"):
             sweeps.split_variant(unknown)
+
+
+def test_a_kitchen_baseline_trains_on_the_30_dim_state_the_environment_observes(
+    tmp_path: Path, monkeypatch: pytest.MonkeyPatch
+):
+    import _d3rlpy
+
+    commands = []
+    monkeypatch.setattr(_d3rlpy, "D3RLPY_PYTHON", tmp_path)  # exists: no venv needed
+    monkeypatch.setattr(_d3rlpy.subprocess, "run", lambda c, check: commands.append(c))
+    _d3rlpy.trained_policy("kitchen-mixed", "iql", 10, 0, tmp_path)
+    _d3rlpy.trained_policy("maze2d-umaze", "iql", 10, 0, tmp_path)
+    kitchen, maze = commands
+    assert kitchen[kitchen.index("--state-dims") + 1] == "30"
+    assert "--state-dims" not in maze
