@@ -318,9 +318,9 @@ def _kitchen_tasks() -> list[TaskSpec]:
                 # FrankaKitchen-v1 reports completed subtasks, not info["success"].
                 reports_success=False,
                 # h on 256 tuples per step at lr 1e-3, as AntMaze's: walking the data's own
-                # subgoals it completes as many targets as the data did, against a quarter
-                # of them on the planner's 64 at 3e-4 (docs/design.md, "The inverse
-                # dynamics' batch").
+                # subgoals it completes 2.4 / 1.6 targets per episode (partial / mixed;
+                # the data 2.8 / 1.5), on the planner's 64 at 3e-4 0.8 / 0.6
+                # (docs/design.md, "The inverse dynamics' batch").
                 id_batch_size=256,
                 id_lr=1e-3,
             )
