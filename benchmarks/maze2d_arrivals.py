@@ -38,6 +38,33 @@ def start_cells(task: TaskSpec, episodes: int, seed: int) -> list[tuple[int, int
     return cells
 
 
+def per_start_cell(
+    cells: list[tuple[int, int]],
+    lost: np.ndarray,
+    expert_lost: np.ndarray,
+    goal: tuple[int, int],
+) -> list[dict]:
+    """One row per start cell: steps off the goal of STP (`lost`, training seeds x
+    episodes) and of the expert (`expert_lost`, episodes), and the cell's share of STP's
+    lost steps (the shares sum to 1)."""
+    rows = []
+    for cell in sorted(set(cells)):
+        mask = np.array([c == cell for c in cells])
+        stp_off, expert_off = float(lost[:, mask].mean()), float(expert_lost[mask].mean())
+        rows.append(
+            {
+                "start cell": str(cell),
+                "goal cell": cell == goal,
+                "episodes": int(mask.sum()),
+                "STP steps off goal": stp_off,
+                "expert steps off goal": expert_off,
+                "STP - expert": stp_off - expert_off,
+                "share of STP's lost steps": float(lost[:, mask].sum() / max(lost.sum(), 1)),
+            }
+        )
+    return rows
+
+
 def main() -> None:
     parser = argparse.ArgumentParser(description=__doc__)
     parser.add_argument("--task", default="maze2d-umaze")
@@ -56,24 +83,12 @@ def main() -> None:
     stp_returns = np.array([json.loads(f.read_text())["returns"] for f in files])  # (seeds, eps)
     expert = reference_rewards(task, "expert", args.episodes, args.episode_seed).sum(axis=1)
     cells = start_cells(task, args.episodes, args.episode_seed)
-    goal = tuple(task_layout(task).goal_cell)
-    lost = task.episode_length - stp_returns
-    expert_lost = task.episode_length - expert
-    rows = []
-    for cell in sorted(set(cells)):
-        mask = np.array([c == cell for c in cells])
-        stp_off, expert_off = float(lost[:, mask].mean()), float(expert_lost[mask].mean())
-        rows.append(
-            {
-                "start cell": str(cell),
-                "goal cell": cell == goal,
-                "episodes": int(mask.sum()),
-                "STP steps off goal": stp_off,
-                "expert steps off goal": expert_off,
-                "STP - expert": stp_off - expert_off,
-                "share of STP's lost steps": float(lost[:, mask].sum() / lost.sum()),
-            }
-        )
+    rows = per_start_cell(
+        cells,
+        task.episode_length - stp_returns,
+        task.episode_length - expert,
+        tuple(task_layout(task).goal_cell),
+    )
     summary = {
         "STP return": float(stp_returns.mean()),
         "expert return": float(expert.mean()),
