@@ -4,8 +4,10 @@ per-cell table adds up."""
 from __future__ import annotations
 
 import sys
+from dataclasses import dataclass
 from pathlib import Path
 
+import gymnasium as gym
 import numpy as np
 import pytest
 
@@ -18,28 +20,26 @@ sys.path.insert(0, str(Path(__file__).resolve().parents[1] / "benchmarks"))
 import maze2d_arrivals
 
 
-class FirstObservations:
-    """A policy that stands still and keeps the observations of its first call."""
+@dataclass
+class StandStill:
+    """Zero actions: the rollout's own record of each episode's first state is all we read."""
 
-    def __init__(self, space, seen: list[np.ndarray]):
-        self.space, self.seen = space, seen
+    space: gym.spaces.Box
 
-    def act(self, observations: np.ndarray, rows: np.ndarray | None = None):
-        if not self.seen:
-            self.seen.append(observations.copy())
-        return type("Step", (), {"actions": np.zeros((len(observations), *self.space.shape))})
+    def act(self, observations: np.ndarray, rows: np.ndarray | None = None) -> StandStill:
+        self.actions = np.zeros((len(observations), *self.space.shape))
+        return self
 
 
 @pytest.mark.parametrize("name", ["maze2d-umaze", "maze2d-medium"])
 def test_start_cells_are_the_cells_the_evaluation_starts_in(name: str):
     task = get_task(name)
-    seen: list[np.ndarray] = []
-    rollout(
-        task.make_env, 1, lambda _, space: FirstObservations(space, seen), 6, seed=3, progress=False
+    played = rollout(
+        task.make_env, 1, lambda _, space: StandStill(space), 6, seed=3, progress=False
     )
     layout = task_layout(task)
-    played = [tuple(int(v) for v in layout.xy_to_cell(o[:2])) for o in seen[0]]
-    assert maze2d_arrivals.start_cells(task, 6, seed=3) == played
+    starts = [tuple(int(v) for v in layout.xy_to_cell(o[:2])) for o in played.paths[:, 0]]
+    assert maze2d_arrivals.start_cells(task, 6, seed=3) == starts
 
 
 def test_per_start_cell_means_and_shares():
