@@ -58,6 +58,9 @@ class TrainConfig:
     seed: int = 0  # training seed (network init and batch sampling)
     log_every: int = 100  # steps between log rows (CSV and TensorBoard)
     checkpoint_every: int = 1000  # steps between checkpoints (last.pt is always kept)
+    # step_*.pt files kept besides last.pt, newest first (None: all). They are what a
+    # resume falls back on when last.pt is unreadable, and a run's earlier steps to play.
+    keep_checkpoints: int | None = None
     run_dir: Path | None = None  # default: runs/<task>-<preset>-seed<seed>
     objective: ShortcutObjectiveConfig = field(default_factory=ShortcutObjectiveConfig)
     data: DataConfig = field(default_factory=DataConfig)
@@ -85,6 +88,7 @@ class TrainConfig:
             "--reward-shift finite": self.reward_shift is None or math.isfinite(self.reward_shift),
             "--log-every >= 1": self.log_every >= 1,
             "--checkpoint-every >= 1": self.checkpoint_every >= 1,
+            "--keep-checkpoints >= 0": self.keep_checkpoints is None or self.keep_checkpoints >= 0,
             "--horizon >= 2": self.horizon is None or self.horizon >= 2,
             "--stride >= 1": self.stride is None or self.stride >= 1,
             "--discount in [0, 1]": self.discount is None or 0.0 <= self.discount <= 1.0,

@@ -54,6 +54,14 @@ class RunPaths:
         included) never overwrites it; the picture is the same name in .png."""
         return self.root / "eval" / f"{label}-step{step}-n{episodes}-seed{seed}.json"
 
+    def prune_periodic(self, keep: int | None) -> None:
+        """Delete all but the newest `keep` step_*.pt files (None keeps them all)."""
+        if keep is None:
+            return
+        periodic = sorted(self.last.parent.glob("step_*.pt"), reverse=True)
+        for path in periodic[keep:]:
+            path.unlink(missing_ok=True)
+
     def checkpoints(self) -> list[Path]:
         """The run's checkpoint files, last.pt first, then step_*.pt newest first."""
         periodic = sorted(self.last.parent.glob("step_*.pt"), reverse=True)
@@ -97,7 +105,7 @@ def _saved(config: TrainConfig, source: Path) -> RunConfig:
 
 # Settings that say where a run lives and how often it writes, not what it learns: two
 # configs that differ only in these describe the same run.
-BOOKKEEPING = ("run_dir", "checkpoint_every", "log_every")
+BOOKKEEPING = ("run_dir", "checkpoint_every", "keep_checkpoints", "log_every")
 
 
 def changed_keys(saved: dict, wanted: dict, ignored: tuple[str, ...]) -> list[str]:

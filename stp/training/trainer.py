@@ -204,8 +204,9 @@ def _train(
                         generators,
                     )
                     save_checkpoint(paths.last, snapshot)
-                    if done % config.checkpoint_every == 0:
+                    if done % config.checkpoint_every == 0 and config.keep_checkpoints != 0:
                         save_checkpoint(paths.periodic(done), snapshot, kept=paths.last)
+                    paths.prune_periodic(config.keep_checkpoints)
     ranks.barrier()  # no rank returns before rank 0 has written the last checkpoint
     return paths.root
 

@@ -44,6 +44,20 @@ def test_run_directory_holds_config_checkpoints_and_logs(tiny_config: TrainConfi
     assert run.step == 30 and run.horizon == 8 and run.stride == 5
 
 
+@pytest.mark.parametrize(("keep", "left"), [(0, []), (1, [30]), (2, [20, 30])])
+def test_keep_checkpoints_prunes_the_older_step_files(
+    tiny_config: TrainConfig, keep: int, left: list[int]
+):
+    run_dir = train(dataclasses.replace(tiny_config, keep_checkpoints=keep), progress=False)
+    paths = RunPaths(run_dir)
+    assert sorted(paths.last.parent.glob("step_*.pt")) == [paths.periodic(s) for s in left]
+    assert load_checkpoint(paths.last)["meta"]["step"] == 30
+    # Bookkeeping, like --checkpoint-every: a resume with another value is the same run.
+    longer = dataclasses.replace(tiny_config, keep_checkpoints=None, steps=40)
+    train(longer, resume=True, progress=False)
+    assert load_run(run_dir).step == 40 and paths.periodic(40).is_file()
+
+
 def test_refuses_to_overwrite_an_existing_run(tiny_config: TrainConfig):
     train(tiny_config, progress=False)
     before = RunPaths(tiny_config.run_dir).last.read_bytes()
