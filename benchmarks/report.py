@@ -122,7 +122,21 @@ def best_baseline(records: Iterable[dict], task: str, like: dict) -> dict | None
     rows = [r for r in records if r["task"] == task and r["variant"] in BASELINES]
     rows = [r for r in rows if r["protocol"] == like["protocol"]]
     same = [r for r in rows if condition(r) == condition(like)]
-    return max(same or rows, key=lambda r: r["score_mean"], default=None)
+    # Each algorithm by its fullest record (reported episode seeds, most training seeds,
+    # most steps), so a one-seed hint never stands in for a measured baseline.
+    fullest: dict[str, dict] = {}
+    for r in sorted(same or rows, key=fullness):
+        fullest[r["variant"]] = r
+    return max(fullest.values(), key=lambda r: r["score_mean"], default=None)
+
+
+def fullness(record: dict) -> tuple:
+    return (
+        record["episode_seeds"].startswith("0.."),
+        record["seeds"],
+        record["train_steps"],
+        record["date"],
+    )
 
 
 def baseline_text(base: dict | None, ours: dict) -> str:

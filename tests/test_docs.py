@@ -124,3 +124,24 @@ def test_the_headline_record_is_the_current_rules_at_the_tasks_steps():
     assert pick is current  # reported episode seeds, D4RL's starts, Large's 24k, then seeds
     iql = record(variant="iql", score_mean=50.0, train_steps=20_000)
     assert report.baseline_text(iql, current) == "IQL 50.0 (PointMaze starts)"
+
+
+def test_the_best_baseline_is_each_algorithms_fullest_record():
+    sys.path.insert(0, str(REPO / "benchmarks"))
+    import report
+
+    def record(**fields):
+        base = dict(task="antmaze-large-play", variant="iql", protocol="d4rl", score_mean=1.0,
+                    score_se=None, seeds=3, episodes=50, train_steps=75_000,
+                    date="2026-12-23", env="d4rl", episode_seeds="0..49")  # fmt: skip
+        return {**base, **fields}
+
+    ours = record(variant="stp", score_mean=94.0)
+    hint = record(seeds=1, train_steps=55_000, score_mean=40.0)  # one lucky seed
+    iql = record(score_mean=20.0)
+    bc = record(variant="bc", score_mean=10.0)
+    elsewhere = record(env="gymnasium-robotics", score_mean=60.0)
+    tuning = record(episode_seeds="1000..1049", score_mean=70.0, date="2026-12-24")
+    pick = report.best_baseline([hint, iql, bc, elsewhere, tuning, ours], ours["task"], ours)
+    assert pick is iql
+    assert report.best_baseline([elsewhere], ours["task"], ours) is elsewhere  # none alike
