@@ -141,6 +141,11 @@ def checkpoint_payload(
     }
 
 
+def saved_generator_state(payload: dict[str, Any], rank: int) -> torch.Tensor:
+    """Rank `rank`'s generator state in a checkpoint from `checkpoint_payload`."""
+    return (payload.get("generators") or [payload["generator"]])[rank]
+
+
 def checkpoint_bytes(networks: STPNetworks) -> int:
     """About the size of one checkpoint of `networks`: their tensors (EMA copy included),
     AdamW's two moments per trainable parameter, and a margin for the file's own records

@@ -44,6 +44,7 @@ from stp.runs.checkpoint import (
     checkpoint_payload,
     run_meta,
     save_checkpoint,
+    saved_generator_state,
 )
 from stp.runs.config import (
     DataConfig,
@@ -360,8 +361,7 @@ def restore_generator(
     """
     meta = payload["meta"]
     if meta["generator_device"] == generator.device.type:
-        states = payload.get("generators") or [payload["generator"]]
-        generator.set_state(states[rank])
+        generator.set_state(saved_generator_state(payload, rank))
         return
     generator.manual_seed(rank_seed(seed, rank, meta["step"]))
     if rank == 0:
@@ -388,7 +388,6 @@ def make_optimizer(
             {"params": p, "name": n, "lr": lr_of(n, config)}
             for n, p in networks.trainable_groups().items()
         ],
-        lr=config.lr,
         weight_decay=config.weight_decay,
         fused=(fused and device.type in ("cpu", "cuda")) or None,  # others: the loop
     )
