@@ -5,6 +5,7 @@ Both are cached on disk, so a benchmark killed half way is rerun by the same com
 
 from __future__ import annotations
 
+import csv
 import json
 import time
 from pathlib import Path
@@ -81,4 +82,19 @@ def evaluated(
     if result is None or (task.domain == "maze2d" and result.get("starts") != MAZE2D_STARTS):
         evaluate_run(run_dir, planner, episodes=episodes, seed=seed, progress=False, device=device)
         result = json.loads(cached.read_text())
-    return result
+    return {**result, "train_seconds": logged_train_seconds(run_dir)}
+
+
+def logged_train_seconds(run_dir: Path) -> float | None:
+    """The run's training time from its log.csv (each row's steps over its steps/s, so a
+    resumed run counts every stretch it trained); None without a log."""
+    log = RunPaths(run_dir).log_csv
+    if not log.is_file():
+        return None
+    seconds, previous = 0.0, 0
+    with open(log, newline="") as f:
+        for row in csv.DictReader(f):
+            step, rate = int(row["step"]), float(row["steps_per_s"])
+            seconds += (step - previous) / rate if rate > 0 else 0.0
+            previous = step
+    return seconds

@@ -24,7 +24,9 @@ protocol is D4RL's).
 Records are merged into benchmarks/results/<domain>.json (maze2d.json, antmaze.json,
 kitchen.json, whose records say `data: "scripted"`), one
 per (task, variant, protocol, episode seeds, training steps, AntMaze environment, Maze2D
-start rule), replacing older ones.
+start rule), replacing older ones. A trained variant's records carry `train_seconds`, its
+mean training wall time over seeds (STP's summed from log.csv, a baseline's d3rlpy fit),
+so budgets can be compared.
 
     python benchmarks/sweep.py --tasks maze2d-medium --seeds 0 1 2 --episodes 50 \\
         --variants stp stp-no-warm-start stp-no-psi stp-k1-no-warm-start
@@ -328,6 +330,7 @@ def records(
         if any(r.get(key) is None for r in results):
             continue  # no sticky protocol outside Maze2D
         per_seed = [r[key] for r in results]
+        seconds = [r.get("train_seconds") for r in results]
         mean, se = over_seeds(per_seed)
         out.append(
             {
@@ -344,6 +347,11 @@ def records(
                 if any(r["success_rate"] is None for r in results)  # the kitchen reports none
                 else round(float(np.mean([r["success_rate"] for r in results])), 3),
                 "train_steps": results[0]["train_step"],
+                **(
+                    {"train_seconds": round(float(np.mean(seconds)), 1)}
+                    if all(s is not None for s in seconds)
+                    else {}
+                ),
                 **({"planner": planner_label(results[0])} if "planner" in results[0] else {}),
                 "preset": "d3rlpy"
                 if variant in BASELINES

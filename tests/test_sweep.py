@@ -56,8 +56,11 @@ def test_a_tiny_sweep_on_ray_gives_the_records_of_a_local_one(
     assert [(r["variant"], r["protocol"], r["seeds"]) for r in on_ray] == [
         (v, p, 2) for v in variants for p in ("d4rl", "sticky")
     ]
-    drop_date = [{k: v for k, v in r.items() if k != "date"} for r in on_ray]
-    assert drop_date == [{k: v for k, v in r.items() if k != "date"} for r in here]
+    # Each run's own training time (from its log.csv) is in the record, and differs.
+    assert all(r["train_seconds"] > 0 for r in on_ray + here)
+    timeless = ("date", "train_seconds")
+    drop_time = [{k: v for k, v in r.items() if k not in timeless} for r in on_ray]
+    assert drop_time == [{k: v for k, v in r.items() if k not in timeless} for r in here]
     assert sorted(p.name for p in (tmp_path / "ray").iterdir()) == [
         "maze2d-umaze-seed0",
         "maze2d-umaze-seed1",
@@ -81,7 +84,8 @@ def test_a_baseline_variant_gives_records_beside_stp_s_from_its_cached_evaluatio
         calls.append((name, algo, steps, seed, episodes, episode_seed))
         rewards = np.zeros((episodes, task.episode_length))
         rewards[:, -(10 + seed) :] = 1.0  # seed s: the last 10 + s steps rewarded
-        return BaselineResult(summarize(task, rewards, np.ones(episodes, bool)), 1.0, 0.0)
+        seconds = 60.0 * (1 + seed)  # d3rlpy's fit() time
+        return BaselineResult(summarize(task, rewards, np.ones(episodes, bool)), seconds, 0.0)
 
     monkeypatch.setattr(sweeps, "evaluate_baseline", fake_baseline)
     sweep = sweeps.Sweep(["maze2d-umaze"], [0, 1], [algo], 20, 2, 1000, tmp_path, 300)
@@ -98,6 +102,7 @@ def test_a_baseline_variant_gives_records_beside_stp_s_from_its_cached_evaluatio
     assert records[0]["per_seed"] == [round(v, 2) for v in expected]
     assert records[0]["preset"] == "d3rlpy" and records[0]["train_steps"] == 300
     assert records[0]["episode_seeds"] == "1000..1001"
+    assert records[0]["train_seconds"] == 90.0  # the mean over seeds
     assert not any(p.name.startswith("maze2d-umaze-seed") for p in tmp_path.iterdir())
 
 
