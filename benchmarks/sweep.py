@@ -22,11 +22,11 @@ error over seeds, for the D4RL plain sum ("d4rl") and, for Maze2D, the after-fir
 score ("sticky", see stp/evaluation/scores.py; AntMaze episodes end on arrival, so its one
 protocol is D4RL's).
 Records are merged into benchmarks/results/<domain>.json (maze2d.json, antmaze.json,
-kitchen.json, whose records say `data: "scripted"`), one
-per (task, variant, protocol, episode seeds, training steps, AntMaze environment, Maze2D
-start rule), replacing older ones. A trained variant's records carry `train_seconds`, its
-mean training wall time over seeds (STP's summed from log.csv, a baseline's d3rlpy fit),
-so budgets can be compared.
+kitchen.json, whose records say `data: "scripted"`), one per (task, variant, protocol,
+episode seeds, training steps, AntMaze environment, Maze2D start rule, training seeds),
+replacing older ones: a sweep over seed 1 alone writes beside the record over 0 1 2. A
+trained variant's records carry `train_seconds`, its mean training wall time over seeds
+(STP's summed from log.csv, a baseline's d3rlpy fit), so budgets can be compared.
 
     python benchmarks/sweep.py --tasks maze2d-medium --seeds 0 1 2 --episodes 50 \\
         --variants stp stp-no-warm-start stp-no-psi stp-k1-no-warm-start
@@ -340,6 +340,7 @@ def records(
                 "score_mean": round(mean, 2),
                 "score_se": None if se is None else round(se, 2),
                 "seeds": len(results),
+                "training_seeds": None if variant in REFERENCES else list(sweep.seeds),
                 "episodes": results[0]["episodes"],
                 "episode_seeds": f"{sweep.episode_seed}..{sweep.episode_seed + sweep.episodes - 1}",
                 "per_seed": [round(v, 2) for v in per_seed],
@@ -373,13 +374,23 @@ def planner_label(result: dict) -> str:
     return PlannerConfig(**result["planner"]).label()
 
 
+# What makes two records the same measurement: a sweep over other training seeds (seed 1
+# alone, say) writes a record beside the one over 0 1 2 instead of replacing it.
+MERGE_KEY = (
+    "task", "variant", "protocol", "episode_seeds", "train_steps", "env", "starts",
+    "training_seeds",
+)  # fmt: skip
+
+
 def merge(new: list[dict], path: Path) -> None:
-    """Replace the records of the same (task, variant, protocol, episode seeds, training
-    steps, environment, start rule) in `path`."""
+    """Replace the records of the same `MERGE_KEY` in `path`."""
     old = json.loads(path.read_text()) if path.exists() else []
-    key = ("task", "variant", "protocol", "episode_seeds", "train_steps", "env", "starts")
-    fresh = {tuple(r.get(k) for k in key) for r in new}
-    kept = [r for r in old if tuple(r.get(k) for k in key) not in fresh]
+
+    def key(record: dict) -> str:
+        return json.dumps([record.get(k) for k in MERGE_KEY])
+
+    fresh = {key(r) for r in new}
+    kept = [r for r in old if key(r) not in fresh]
     path.parent.mkdir(parents=True, exist_ok=True)
     path.write_text(json.dumps(kept + new, indent=2) + "\n")
 

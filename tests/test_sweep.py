@@ -194,3 +194,17 @@ def test_a_kitchen_baseline_trains_on_the_30_dim_state_the_environment_observes(
     kitchen, maze = commands
     assert kitchen[kitchen.index("--state-dims") + 1] == "30"
     assert "--state-dims" not in maze
+
+
+def test_a_sweep_over_other_training_seeds_writes_beside_the_record(tmp_path: Path):
+    path = tmp_path / "antmaze.json"
+    base = {"task": "antmaze-large-play", "variant": "stp-no-warm-start", "protocol": "d4rl",
+            "episode_seeds": "0..49", "train_steps": 24000, "env": "d4rl"}  # fmt: skip
+    sweeps.merge([{**base, "training_seeds": [0, 1, 2], "score_mean": 95.3}], path)
+    sweeps.merge([{**base, "training_seeds": [1], "score_mean": 98.0}], path)
+    sweeps.merge([{**base, "training_seeds": [0, 1, 2], "score_mean": 96.0}], path)  # rerun
+    records = json.loads(path.read_text())
+    assert sorted((r["training_seeds"], r["score_mean"]) for r in records) == [
+        ([0, 1, 2], 96.0),
+        ([1], 98.0),
+    ]
