@@ -10,6 +10,8 @@ import json
 import time
 from pathlib import Path
 
+from filelock import FileLock
+
 from stp.data.generation import generate_if_missing
 from stp.envs.maze import MAZE2D_STARTS
 from stp.evaluation.evaluate import evaluate_run
@@ -78,10 +80,15 @@ def evaluated(
     task = get_task(read_config(run_dir).task)
     planner = planner.resolve(task)
     cached = RunPaths(run_dir).evaluation(planner.label(), trained_step(run_dir), episodes, seed)
-    result = json.loads(cached.read_text()) if cached.exists() else None
-    if result is None or (task.domain == "maze2d" and result.get("starts") != MAZE2D_STARTS):
-        evaluate_run(run_dir, planner, episodes=episodes, seed=seed, progress=False, device=device)
-        result = json.loads(cached.read_text())
+    cached.parent.mkdir(parents=True, exist_ok=True)
+    # Two sweeps wanting the same evaluation: the second waits and reads the first's.
+    with FileLock(str(cached.with_suffix(".lock"))):
+        result = json.loads(cached.read_text()) if cached.exists() else None
+        if result is None or (task.domain == "maze2d" and result.get("starts") != MAZE2D_STARTS):
+            evaluate_run(
+                run_dir, planner, episodes=episodes, seed=seed, progress=False, device=device
+            )
+            result = json.loads(cached.read_text())
     return {**result, "train_seconds": logged_train_seconds(run_dir)}
 
 

@@ -208,3 +208,31 @@ def test_a_sweep_over_other_training_seeds_writes_beside_the_record(tmp_path: Pa
         ([0, 1, 2], 96.0),
         ([1], 98.0),
     ]
+
+
+def test_a_second_sweep_waits_for_an_evaluation_in_progress_and_reads_it(
+    tiny_run: Path, monkeypatch: pytest.MonkeyPatch
+):
+    import threading
+
+    import _stp_runs
+    from filelock import FileLock
+
+    from stp.runs.run_dir import RunPaths, trained_step
+
+    calls = []
+    monkeypatch.setattr(_stp_runs, "evaluate_run", lambda *a, **k: calls.append(a))
+    planner = sweeps.PlannerConfig(sampling_steps=1).resolve(sweeps.get_task("maze2d-umaze"))
+    cached = RunPaths(tiny_run).evaluation(planner.label(), trained_step(tiny_run), 3, 7)
+    cached.parent.mkdir(parents=True, exist_ok=True)
+    results = []
+    with FileLock(str(cached.with_suffix(".lock"))):  # the first sweep, evaluating
+        second = threading.Thread(
+            target=lambda: results.append(_stp_runs.evaluated(tiny_run, planner, 3, 7))
+        )
+        second.start()
+        second.join(timeout=1.0)
+        assert second.is_alive() and not calls  # it waits rather than evaluating too
+        cached.write_text(json.dumps({"score_mean": 12.5, "starts": "d4rl"}))
+    second.join(timeout=10)
+    assert not calls and results[0]["score_mean"] == 12.5
