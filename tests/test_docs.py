@@ -105,15 +105,20 @@ def test_readmes_python_example_imports_what_exists():
     exec("\n".join(imports), {})  # the README's own import lines
 
 
+def a_record(**fields) -> dict:
+    """A results record as benchmarks/sweep.py writes them, `fields` changed."""
+    base = dict(task="maze2d-large", variant="stp", protocol="d4rl", score_mean=1.0,
+                score_se=None, seeds=3, episodes=50, train_steps=24_000,
+                date="2026-12-14", episode_seeds="0..49")  # fmt: skip
+    return {**base, **fields}
+
+
 def test_the_headline_record_is_the_current_rules_at_the_tasks_steps():
     sys.path.insert(0, str(REPO / "benchmarks"))
     import report
 
     def record(**fields):
-        base = dict(task="maze2d-large", variant="stp", protocol="d4rl", score_mean=1.0,
-                    score_se=None, seeds=3, episodes=50, train_steps=24_000,
-                    date="2026-12-14", starts="pointmaze", episode_seeds="0..49")  # fmt: skip
-        return {**base, **fields}
+        return a_record(**{"starts": "pointmaze", **fields})
 
     old_rule = record(score_mean=207.0)
     short = record(starts="d4rl", train_steps=6000, score_mean=150.0)
@@ -131,10 +136,8 @@ def test_the_best_baseline_is_each_algorithms_fullest_record():
     import report
 
     def record(**fields):
-        base = dict(task="antmaze-large-play", variant="iql", protocol="d4rl", score_mean=1.0,
-                    score_se=None, seeds=3, episodes=50, train_steps=75_000,
-                    date="2026-12-23", env="d4rl", episode_seeds="0..49")  # fmt: skip
-        return {**base, **fields}
+        ant = {"task": "antmaze-large-play", "variant": "iql", "env": "d4rl"}
+        return a_record(**{**ant, "train_steps": 90_000, "date": "2026-12-23", **fields})
 
     ours = record(variant="stp", score_mean=94.0)
     hint = record(seeds=1, train_steps=55_000, score_mean=40.0)  # one lucky seed
