@@ -326,11 +326,11 @@ def records(
     """One record per protocol from the per-seed evaluation JSONs; AntMaze's carry the
     environment they were evaluated in (`env`: "d4rl" or "gymnasium-robotics")."""
     out = []
+    seconds = [r.get("train_seconds") for r in results]
     for protocol, key in (("d4rl", "score_mean"), ("sticky", "sticky_score_mean")):
         if any(r.get(key) is None for r in results):
             continue  # no sticky protocol outside Maze2D
         per_seed = [r[key] for r in results]
-        seconds = [r.get("train_seconds") for r in results]
         mean, se = over_seeds(per_seed)
         out.append(
             {

@@ -54,18 +54,20 @@ class RunPaths:
         included) never overwrites it; the picture is the same name in .png."""
         return self.root / "eval" / f"{label}-step{step}-n{episodes}-seed{seed}.json"
 
+    def periodic_checkpoints(self) -> list[Path]:
+        """The run's step_*.pt files, newest first."""
+        return sorted(self.last.parent.glob("step_*.pt"), reverse=True)
+
     def prune_periodic(self, keep: int | None) -> None:
         """Delete all but the newest `keep` step_*.pt files (None keeps them all)."""
         if keep is None:
             return
-        periodic = sorted(self.last.parent.glob("step_*.pt"), reverse=True)
-        for path in periodic[keep:]:
+        for path in self.periodic_checkpoints()[keep:]:
             path.unlink(missing_ok=True)
 
     def checkpoints(self) -> list[Path]:
         """The run's checkpoint files, last.pt first, then step_*.pt newest first."""
-        periodic = sorted(self.last.parent.glob("step_*.pt"), reverse=True)
-        return ([self.last] if self.last.exists() else []) + periodic
+        return ([self.last] if self.last.exists() else []) + self.periodic_checkpoints()
 
 
 def trained_step(run_dir: Path) -> int:
