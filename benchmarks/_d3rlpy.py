@@ -15,9 +15,8 @@ from pathlib import Path
 import numpy as np
 import torch
 
-from stp.data.generation import default_num_transitions
-from stp.data.paths import generated_dataset_path
-from stp.envs.kitchen import KITCHEN_STATE_DIM
+from stp.data.d4rl import write_d4rl
+from stp.data.sources import load_task_episodes
 from stp.envs.rollout import rollout
 from stp.evaluation.scores import ScoreSummary, summarize
 from stp.tasks import get_task
@@ -57,7 +56,12 @@ def baseline_dir(task_name: str, algo: str, steps: int, seed: int, root: Path) -
 
 
 def trained_policy(task_name: str, algo: str, steps: int, seed: int, root: Path) -> Path:
-    """Train `algo` on the task's generated data unless already done; returns its dir."""
+    """Train `algo` on the task's generated data unless already done; returns its dir.
+
+    d3rlpy reads the episodes stp's own loader yields (the file's episodes, the Kitchen's
+    30-dim state), written in D4RL's layout beside the policy and deleted once trained,
+    so a baseline learns from exactly the states its evaluation observes.
+    """
     if not D3RLPY_PYTHON.exists():
         raise FileNotFoundError(
             f"{D3RLPY_PYTHON} not found; run `bash benchmarks/setup_d3rlpy.sh` first"
@@ -65,14 +69,19 @@ def trained_policy(task_name: str, algo: str, steps: int, seed: int, root: Path)
     task = get_task(task_name)
     out = baseline_dir(task.name, algo, steps, seed, root)
     if not (out / "policy.pt").exists():
-        data = generated_dataset_path(task.name, default_num_transitions(task), 0)
+        data = baseline_training_file(task_name, out)
         command = [str(D3RLPY_PYTHON), "benchmarks/d3rlpy_train.py", "--data", str(data)]
         command += ["--algo", algo, "--steps", str(steps), "--seed", str(seed)]
         command += ["--antmaze"] if task.domain == "antmaze" else []
-        # D4RL's 60-dim kitchen rows end in a constant goal vector the environment omits
-        command += ["--state-dims", str(KITCHEN_STATE_DIM)] if task.domain == "kitchen" else []
         subprocess.run([*command, "--out", str(out)], check=True)
+        data.unlink()
     return out
+
+
+def baseline_training_file(task_name: str, out: Path, source: str = "generated") -> Path:
+    """The task's episodes from `source`, as stp loads them, in D4RL's layout under `out`."""
+    episodes = load_task_episodes(get_task(task_name), source, maze_paths="arrivals")
+    return write_d4rl(out / "data.hdf5", episodes.to_d4rl_arrays(), {"task": task_name})
 
 
 def evaluate_baseline(

@@ -26,13 +26,6 @@ def main() -> None:
     parser.add_argument("--seed", type=int, default=0)
     parser.add_argument("--out", type=Path, required=True, help="output directory")
     parser.add_argument("--antmaze", action="store_true", help="IQL's AntMaze settings")
-    parser.add_argument(
-        "--state-dims",
-        type=int,
-        default=None,
-        help="train on the first N observation dims (the Kitchen: 30, its state without "
-        "the constant goal vector, which is what the evaluation environment observes)",
-    )
     args = parser.parse_args()
     with h5py.File(args.data, "r") as f:
         arrays = {
@@ -41,7 +34,7 @@ def main() -> None:
     timeouts = arrays["timeouts"].astype(np.float32)
     timeouts[-1] = 1.0  # d3rlpy drops a trailing episode with neither flag set
     dataset = d3rlpy.dataset.MDPDataset(
-        observations=arrays["observations"][:, : args.state_dims].astype(np.float32),
+        observations=arrays["observations"].astype(np.float32),
         actions=arrays["actions"].astype(np.float32),
         rewards=arrays["rewards"].astype(np.float32) - (1.0 if args.antmaze else 0.0),
         terminals=arrays["terminals"].astype(np.float32),

@@ -182,6 +182,24 @@ def test_a_training_variant_joins_a_planner_variant_by_name(tmp_path: Path):
 
 
 def test_a_kitchen_baseline_trains_on_the_30_dim_state_the_environment_observes(
+    user_data, tmp_path: Path, monkeypatch: pytest.MonkeyPatch
+):
+    import _d3rlpy
+    import numpy as np
+
+    from stp.data.d4rl import load_d4rl
+    from stp.data.sources import load_task_episodes
+    from stp.tasks import get_task
+
+    monkeypatch.setenv("D4RL_DATASET_DIR", str(user_data.d4rl_dir))
+    file = _d3rlpy.baseline_training_file("kitchen-mixed", tmp_path, source="d4rl")
+    written, loaded = load_d4rl(file), load_task_episodes(get_task("kitchen-mixed"), "d4rl")
+    assert written.obs_dim == 30  # D4RL's 60-dim rows end in the goal the env omits
+    for key in ("observations", "actions", "rewards", "terminals", "starts", "lengths"):
+        np.testing.assert_array_equal(getattr(written, key), getattr(loaded, key))
+
+
+def test_a_baseline_reads_the_written_episodes_and_deletes_them_once_trained(
     tmp_path: Path, monkeypatch: pytest.MonkeyPatch
 ):
     import _d3rlpy
@@ -189,11 +207,17 @@ def test_a_kitchen_baseline_trains_on_the_30_dim_state_the_environment_observes(
     commands = []
     monkeypatch.setattr(_d3rlpy, "D3RLPY_PYTHON", tmp_path)  # exists: no venv needed
     monkeypatch.setattr(_d3rlpy.subprocess, "run", lambda c, check: commands.append(c))
-    _d3rlpy.trained_policy("kitchen-mixed", "iql", 10, 0, tmp_path)
-    _d3rlpy.trained_policy("maze2d-umaze", "iql", 10, 0, tmp_path)
-    kitchen, maze = commands
-    assert kitchen[kitchen.index("--state-dims") + 1] == "30"
-    assert "--state-dims" not in maze
+
+    def written(task_name: str, out: Path) -> Path:
+        out.mkdir(parents=True)
+        (out / "data.hdf5").write_bytes(b"")
+        return out / "data.hdf5"
+
+    monkeypatch.setattr(_d3rlpy, "baseline_training_file", written)
+    out = _d3rlpy.trained_policy("antmaze-medium-play", "iql", 10, 0, tmp_path)
+    (command,) = commands
+    assert command[command.index("--data") + 1] == str(out / "data.hdf5")
+    assert "--antmaze" in command and not (out / "data.hdf5").exists()
 
 
 def test_a_sweep_over_other_training_seeds_writes_beside_the_record(tmp_path: Path):

@@ -55,6 +55,17 @@ def test_roundtrip_splits_at_terminals_or_timeouts(tmp_path: Path) -> None:
     np.testing.assert_array_equal(episodes.lengths, [3, 4, 1, 4])
 
 
+def test_episodes_written_back_in_d4rl_layout_keep_every_boundary(tmp_path: Path) -> None:
+    episodes = load_d4rl(write_d4rl(tmp_path / "d.hdf5", _arrays()))
+    arrays = episodes.to_d4rl_arrays()
+    # The trailing unflagged episode gets its timeout; the terminal step gets none.
+    np.testing.assert_array_equal(np.flatnonzero(arrays["timeouts"]), [6, 7, 11])
+    np.testing.assert_array_equal(np.flatnonzero(arrays["terminals"]), [2])
+    again = load_d4rl(write_d4rl(tmp_path / "again.hdf5", arrays))
+    for key in ("observations", "actions", "rewards", "terminals", "starts", "lengths"):
+        np.testing.assert_array_equal(getattr(again, key), getattr(episodes, key))
+
+
 def test_roundtrip_without_timeouts_key(tmp_path: Path) -> None:
     arrays = _arrays()
     del arrays["timeouts"]
