@@ -317,6 +317,10 @@ def _kitchen_tasks() -> list[TaskSpec]:
                 env_kwargs={"tasks_to_complete": kitchen_goal},
                 # FrankaKitchen-v1 reports completed subtasks, not info["success"].
                 reports_success=False,
+                # 24k steps: on episode seeds 1000..1019 seed 0 scored 1.2 / 7.5 / 15.0 /
+                # 11.2 (partial) and 1.2 / 1.2 / 7.5 / 8.8 (mixed) at 6k / 12k / 18k / 24k
+                # (docs/design.md, "The inverse dynamics' batch").
+                train_steps=24_000,
                 # h on 256 tuples per step at lr 1e-3, as AntMaze's: walking the data's own
                 # subgoals it completes 2.4 / 1.6 targets per episode (partial / mixed;
                 # the data 2.8 / 1.5), on the planner's 64 at 3e-4 0.8 / 0.6
