@@ -93,17 +93,21 @@ class Episodes:
             digest.update(np.ascontiguousarray(array).tobytes())
         return digest.hexdigest()
 
+    def episode_ends(self) -> np.ndarray:
+        """(N,) bool: True on each episode's last step (the `episode_ends` of from_flat)."""
+        ends = np.zeros(self.num_transitions, dtype=bool)
+        ends[self.starts + self.lengths - 1] = True
+        return ends
+
     def to_d4rl_arrays(self) -> dict[str, np.ndarray]:
         """The flat D4RL layout `from_flat` reads: an episode's last step that is not
         terminal is a timeout, so writing and reading back keeps every boundary."""
-        ends = np.zeros(self.num_transitions, dtype=bool)
-        ends[self.starts + self.lengths - 1] = True
         return {
             "observations": self.observations,
             "actions": self.actions,
             "rewards": self.rewards,
             "terminals": self.terminals,
-            "timeouts": ends & ~self.terminals,
+            "timeouts": self.episode_ends() & ~self.terminals,
         }
 
     @classmethod

@@ -159,8 +159,7 @@ def relabel_antmaze(task: TaskSpec, episodes: Episodes) -> Episodes:
     from stp.data.generate.antmaze import relabel_rewards
 
     xy = episodes.observations[:, :2]
-    ends = np.zeros(episodes.num_transitions, dtype=bool)
-    ends[episodes.starts + episodes.lengths - 1] = True
+    ends = episodes.episode_ends()
     next_xy = np.where(ends[:, None], xy, np.roll(xy, -1, axis=0))
     rewards = relabel_rewards(next_xy, _layout(task))
     return Episodes.from_flat(
