@@ -59,7 +59,7 @@ def trained_policy(task_name: str, algo: str, steps: int, seed: int, root: Path)
     """Train `algo` on the task's generated data unless already done; returns its dir.
 
     d3rlpy reads the episodes stp's own loader yields (the file's episodes, the Kitchen's
-    30-dim state), written in D4RL's layout beside the policy and deleted once trained,
+    30-dim state), written in D4RL's layout beside the policy and deleted once d3rlpy exits,
     so a baseline learns from exactly the states its evaluation observes.
     """
     if not D3RLPY_PYTHON.exists():
@@ -73,8 +73,10 @@ def trained_policy(task_name: str, algo: str, steps: int, seed: int, root: Path)
         command = [str(D3RLPY_PYTHON), "benchmarks/d3rlpy_train.py", "--data", str(data)]
         command += ["--algo", algo, "--steps", str(steps), "--seed", str(seed)]
         command += ["--antmaze"] if task.domain == "antmaze" else []
-        subprocess.run([*command, "--out", str(out)], check=True)
-        data.unlink()
+        try:
+            subprocess.run([*command, "--out", str(out)], check=True)
+        finally:
+            data.unlink(missing_ok=True)  # ~100 MB on AntMaze; rewritten on the next try
     return out
 
 

@@ -5,6 +5,7 @@ from __future__ import annotations
 
 import dataclasses
 import json
+import subprocess
 import sys
 from pathlib import Path
 from typing import Any
@@ -199,6 +200,12 @@ def test_a_kitchen_baseline_trains_on_the_30_dim_state_the_environment_observes(
         np.testing.assert_array_equal(getattr(written, key), getattr(loaded, key))
 
 
+def _empty_training_file(task_name: str, out: Path) -> Path:
+    out.mkdir(parents=True)
+    (out / "data.hdf5").write_bytes(b"")
+    return out / "data.hdf5"
+
+
 def test_a_baseline_reads_the_written_episodes_and_deletes_them_once_trained(
     tmp_path: Path, monkeypatch: pytest.MonkeyPatch
 ):
@@ -208,16 +215,29 @@ def test_a_baseline_reads_the_written_episodes_and_deletes_them_once_trained(
     monkeypatch.setattr(_d3rlpy, "D3RLPY_PYTHON", tmp_path)  # exists: no venv needed
     monkeypatch.setattr(_d3rlpy.subprocess, "run", lambda c, check: commands.append(c))
 
-    def written(task_name: str, out: Path) -> Path:
-        out.mkdir(parents=True)
-        (out / "data.hdf5").write_bytes(b"")
-        return out / "data.hdf5"
-
-    monkeypatch.setattr(_d3rlpy, "baseline_training_file", written)
+    monkeypatch.setattr(_d3rlpy, "baseline_training_file", _empty_training_file)
     out = _d3rlpy.trained_policy("antmaze-medium-play", "iql", 10, 0, tmp_path)
     (command,) = commands
     assert command[command.index("--data") + 1] == str(out / "data.hdf5")
     assert "--antmaze" in command and not (out / "data.hdf5").exists()
+
+
+def test_a_failed_baseline_still_deletes_its_training_file(
+    tmp_path: Path, monkeypatch: pytest.MonkeyPatch
+):
+    import _d3rlpy
+
+    def failing(command: list[str], check: bool) -> None:
+        raise subprocess.CalledProcessError(1, command)
+
+    monkeypatch.setattr(_d3rlpy, "D3RLPY_PYTHON", tmp_path)
+    monkeypatch.setattr(_d3rlpy.subprocess, "run", failing)
+    monkeypatch.setattr(_d3rlpy, "baseline_training_file", _empty_training_file)
+    with pytest.raises(subprocess.CalledProcessError):
+        _d3rlpy.trained_policy("antmaze-medium-play", "iql", 10, 0, tmp_path)
+    assert not (
+        _d3rlpy.baseline_dir("antmaze-medium-play", "iql", 10, 0, tmp_path) / "data.hdf5"
+    ).exists()
 
 
 def test_a_sweep_over_other_training_seeds_writes_beside_the_record(tmp_path: Path):
