@@ -72,7 +72,7 @@ def trained_policy(task_name: str, algo: str, steps: int, seed: int, root: Path)
         data = baseline_training_file(task_name, out)
         command = [str(D3RLPY_PYTHON), "benchmarks/d3rlpy_train.py", "--data", str(data)]
         command += ["--algo", algo, "--steps", str(steps), "--seed", str(seed)]
-        command += ["--antmaze"] if task.domain == "antmaze" else []
+        command += ["--domain", task.domain]
         try:
             subprocess.run([*command, "--out", str(out)], check=True)
         finally:

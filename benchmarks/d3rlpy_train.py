@@ -1,9 +1,10 @@
 """Train d3rlpy's BC or IQL on a D4RL-layout HDF5 file and export a TorchScript policy.
 
-Runs in .venv-d3rlpy (benchmarks/setup_d3rlpy.sh), not in the project's venv. Settings
-are IQL's D4RL defaults (expectile 0.7, temperature 3, batch 256, lr 3e-4) and BC's
-d3rlpy defaults, with standardised observations for both; `--antmaze` takes IQL's
-AntMaze settings instead (reward - 1, expectile 0.9, temperature 10).
+Runs in .venv-d3rlpy (benchmarks/setup_d3rlpy.sh), not in the project's venv. BC takes
+d3rlpy's defaults; IQL takes its paper's settings for the file's `--domain` (batch 256,
+lr 3e-4; locomotion and Maze2D: expectile 0.7, temperature 3; AntMaze: reward - 1,
+expectile 0.9, temperature 10; Kitchen and Adroit: expectile 0.7, temperature 0.5,
+dropout 0.1 in the actor). Both standardise observations.
 """
 
 from __future__ import annotations
@@ -17,6 +18,14 @@ import d3rlpy
 import h5py
 import numpy as np
 
+# IQL's per-domain (expectile, temperature, actor dropout), from its paper's appendix;
+# every other domain takes its locomotion settings (0.7, 3.0, no dropout).
+IQL_SETTINGS: dict[str, tuple[float, float, float | None]] = {
+    "antmaze": (0.9, 10.0, None),
+    "kitchen": (0.7, 0.5, 0.1),
+    "adroit": (0.7, 0.5, 0.1),
+}
+
 
 def main() -> None:
     parser = argparse.ArgumentParser(description=__doc__)
@@ -25,7 +34,12 @@ def main() -> None:
     parser.add_argument("--steps", type=int, default=20_000)
     parser.add_argument("--seed", type=int, default=0)
     parser.add_argument("--out", type=Path, required=True, help="output directory")
-    parser.add_argument("--antmaze", action="store_true", help="IQL's AntMaze settings")
+    parser.add_argument(
+        "--domain",
+        choices=sorted({*IQL_SETTINGS, "locomotion", "maze2d"}),
+        default="locomotion",
+        help="the file's domain, which picks IQL's settings",
+    )
     args = parser.parse_args()
     with h5py.File(args.data, "r") as f:
         arrays = {
@@ -36,20 +50,22 @@ def main() -> None:
     dataset = d3rlpy.dataset.MDPDataset(
         observations=arrays["observations"].astype(np.float32),
         actions=arrays["actions"].astype(np.float32),
-        rewards=arrays["rewards"].astype(np.float32) - (1.0 if args.antmaze else 0.0),
+        rewards=arrays["rewards"].astype(np.float32) - (1.0 if args.domain == "antmaze" else 0.0),
         terminals=arrays["terminals"].astype(np.float32),
         timeouts=timeouts,
     )
     d3rlpy.seed(args.seed)
     scaler = d3rlpy.preprocessing.StandardObservationScaler()
     if args.algo == "iql":
+        expectile, weight_temp, actor_dropout = IQL_SETTINGS.get(args.domain, (0.7, 3.0, None))
         config = d3rlpy.algos.IQLConfig(
             observation_scaler=scaler,
             batch_size=256,
             actor_learning_rate=3e-4,
             critic_learning_rate=3e-4,
-            expectile=0.9 if args.antmaze else 0.7,
-            weight_temp=10.0 if args.antmaze else 3.0,
+            expectile=expectile,
+            weight_temp=weight_temp,
+            actor_encoder_factory=d3rlpy.models.VectorEncoderFactory(dropout_rate=actor_dropout),
         )
     else:
         config = d3rlpy.algos.BCConfig(observation_scaler=scaler, batch_size=256)

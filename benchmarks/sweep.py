@@ -11,8 +11,8 @@ per step at its lr 3e-4, the other domains' default). A training variant joins a
 variant by name: `stp-id64-no-warm-start` is the `stp-id64` run played without warm
 start. Then each planner variant is evaluated on episode
 seeds --episode-seed .. + episodes - 1 (cached in the run's eval/ folder). The variants
-`bc` and `iql` are d3rlpy's BC and IQL (IQL's D4RL settings; AntMaze: reward - 1,
-expectile 0.9, temperature 10), each trained for --baseline-steps on the same file with
+`bc` and `iql` are d3rlpy's BC and IQL (IQL with its paper's settings per domain, see
+benchmarks/d3rlpy_train.py), each trained for --baseline-steps on the same file with
 the same training seed and rolled out on the same episode seeds by the same loop (needs `bash
 benchmarks/setup_d3rlpy.sh`). The variants `expert` and `random` are the reference
 policies (Maze2D's waypoint expert, the Kitchen's scripted controllers doing the four

@@ -219,7 +219,8 @@ def test_a_baseline_reads_the_written_episodes_and_deletes_them_once_trained(
     out = _d3rlpy.trained_policy("antmaze-medium-play", "iql", 10, 0, tmp_path)
     (command,) = commands
     assert command[command.index("--data") + 1] == str(out / "data.hdf5")
-    assert "--antmaze" in command and not (out / "data.hdf5").exists()
+    assert command[command.index("--domain") + 1] == "antmaze"  # IQL's AntMaze settings
+    assert not (out / "data.hdf5").exists()
 
 
 def test_a_failed_baseline_still_deletes_its_training_file(
