@@ -68,10 +68,13 @@ def load_checkpoint(path: Path) -> dict[str, Any]:
         payload = torch.load(path, map_location="cpu", weights_only=True)
     except Exception as error:  # unpickling, truncation, foreign formats
         text = str(error)
-        if "Unsupported global" in text:  # torch refused to build a Python object
+        if objects := _python_objects(path):  # torch refused to build them
+            named = ", ".join(objects[:3]) + (
+                f" and {len(objects) - 3} more" if len(objects) > 3 else ""
+            )
             raise CheckpointError(
-                f"{path}: not an stp checkpoint: it holds Python objects besides tensors and "
-                "plain data, which stp does not load (they could run code)"
+                f"{path}: not an stp checkpoint: it holds Python objects ({named}) besides "
+                "tensors and plain data, which stp does not load (they could run code)"
             ) from None
         # torch's unpickling errors run to many lines of advice; the file is just unreadable.
         reason = "truncated, or not a torch file" if "Weights only load" in text else text
@@ -189,3 +192,11 @@ def check_compatible(
             f"{data_fingerprint}): the dataset changed since the run started; resume with "
             "its original data or start a new run directory"
         )
+
+
+def _python_objects(path: Path) -> list[str]:
+    """The classes and functions a torch file would build that `weights_only` refuses."""
+    try:
+        return sorted(torch.serialization.get_unsafe_globals_in_checkpoint(path))
+    except Exception:  # not a readable torch file at all
+        return []

@@ -171,9 +171,10 @@ def test_loading_refuses_what_is_not_this_stps_checkpoint(tmp_path: Path):
     torch.save({"meta": _meta(), "hook": _RunsCodeWhenLoaded(tmp_path / "ran")}, code)
     with pytest.raises(CheckpointError) as error:
         load_checkpoint(code)
+    named = "builtins.getattr, pathlib.Path, pathlib.PosixPath"  # Path.touch, as pickled
     assert str(error.value) == (
-        f"{code}: not an stp checkpoint: it holds Python objects besides tensors and plain "
-        "data, which stp does not load (they could run code)"
+        f"{code}: not an stp checkpoint: it holds Python objects ({named}) besides "
+        "tensors and plain data, which stp does not load (they could run code)"
     )
     assert not (tmp_path / "ran").exists()
 
