@@ -13,7 +13,9 @@ mean squared error on training tuples (the data's action noise is N(0, 0.2^2)).
 Kitchen: plays the first `--starts` episodes of the data from the environment's reset
 (where D4RL's and the generated episodes begin) under D4RL's protocol, acting with
 a_t = h(s_t, s_{t+M}), s_{t+M} the episode's own state M steps on, and reports the
-targets completed per episode, beside zero actions and the data's own actions.
+targets completed per episode, beside zero actions and the data's own actions, and how
+close the robot's joints get to each subgoal (`diagnostics/plan_tracking.py` measures
+the same for the planner's subgoals).
 
 `--train-steps S` also trains a fresh inverse dynamics model for S steps (`--batch-size`,
 `--lr`, `--hidden`, `--layers`; `--target xy` gives it the subgoal's x, y only) on the
@@ -42,6 +44,7 @@ from stp.data.generate.ant_policy import ant_policy_path, load_ant_policy
 from stp.data.generate.antmaze import actions_towards
 from stp.data.paths import resolve_data_dir
 from stp.envs.antmaze import make_antmaze_env
+from stp.envs.kitchen import FRANKA_ROBOT_POSITIONS
 from stp.models.inverse_dynamics import InverseDynamics
 from stp.objectives.inverse_dynamics import inverse_dynamics_loss
 from stp.runs.checkpoint import load_checkpoint, save_checkpoint
@@ -81,28 +84,48 @@ def follow_data(
 
 def follow_kitchen_episodes(
     policies: dict[str, Policy], episodes: Episodes, count: int, stride: int, task: TaskSpec
-) -> dict[str, float]:
-    """Mean targets completed (D4RL's protocol) over the data's first `count` episodes,
-    each played from the reset towards the episode's own states, per policy."""
+) -> dict[str, dict[str, float]]:
+    """Per policy, over the data's first `count` episodes, each played from the reset
+    towards the episode's own states: the mean targets completed (D4RL's protocol), and
+    how far the robot's joints end from each subgoal M steps later (`reach_error`) and
+    move in those steps (`executed_move`), as `diagnostics/plan_tracking.py` measures
+    the planner's."""
     env = task.make_env()
     low, high = env.action_space.low, env.action_space.high
     data = episodes.observations.astype(np.float64)
-    completed: dict[str, list[float]] = {name: [] for name in policies}
+    joints = FRANKA_ROBOT_POSITIONS
+    measured = {name: {"targets": [], "reach": [], "move": []} for name in policies}
     for i in range(min(count, len(episodes.starts))):
         start, length = int(episodes.starts[i]), int(episodes.lengths[i])
         for name, policy in policies.items():
             obs, _ = env.reset(seed=i)
-            total = 0.0
+            total, states, subgoals = 0.0, [obs[joints]], []
             for t in range(min(length - 1, task.episode_length)):
                 subgoal = data[start + min(t + stride, length - 1)]
                 action = policy(np.asarray(obs, dtype=np.float64), subgoal, start + t)
                 obs, reward, terminated, truncated, _ = env.step(np.clip(action, low, high))
                 total += float(reward)
+                states.append(obs[joints])
+                subgoals.append(subgoal[joints])
                 if terminated or truncated:
                     break
-            completed[name].append(total)
+            reached = np.array(states[stride : len(subgoals)])
+            measured[name]["targets"].append(total)
+            measured[name]["reach"] += list(
+                np.linalg.norm(reached - subgoals[: len(reached)], axis=-1)
+            )
+            measured[name]["move"] += list(
+                np.linalg.norm(reached - np.array(states[: len(reached)]), axis=-1)
+            )
     env.close()
-    return {name: float(np.mean(c)) for name, c in completed.items()}
+    return {
+        name: {
+            "targets_completed": float(np.mean(m["targets"])),
+            "reach_error": float(np.mean(m["reach"])),
+            "executed_move": float(np.mean(m["move"])),
+        }
+        for name, m in measured.items()
+    }
 
 
 def model_subgoal(states: torch.Tensor, targets: torch.Tensor, target: str) -> torch.Tensor:
@@ -258,9 +281,11 @@ def main() -> None:
     began = time.perf_counter()
     report: dict = {"run": str(args.run_dir), "starts": args.starts}
     if task.domain == "kitchen":
-        report["targets_completed"] = follow_kitchen_episodes(
-            policies, episodes, args.starts, run.stride, task
-        )
+        followed = follow_kitchen_episodes(policies, episodes, args.starts, run.stride, task)
+        report["targets_completed"] = {n: f["targets_completed"] for n, f in followed.items()}
+        report["subgoal_reach"] = {
+            n: {k: f[k] for k in ("reach_error", "executed_move")} for n, f in followed.items()
+        }
     else:
         starts = moving_starts(
             episodes, args.follow, run.stride, args.min_move, args.starts, args.seed

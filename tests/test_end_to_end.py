@@ -194,6 +194,16 @@ def test_the_diagnostics_take_a_kitchen_run_apart(user_data, tmp_path, monkeypat
     }
     assert all(0.0 <= v <= 4.0 for v in completed.values())
     assert "xy_error_after_follow" not in report
+    reach = report["subgoal_reach"]  # replaying the data's actions lands on its own states
+    assert reach["data's own actions"]["reach_error"] < 0.1 < reach["zero actions"]["reach_error"]
+
+    args = ["--episodes", "1", "--episode-length", "12"]
+    monkeypatch.setattr("sys.argv", ["plan_tracking", str(run_dir), *args])
+    runpy.run_path(str(REPO / "diagnostics" / "plan_tracking.py"), run_name="__main__")
+    printed = capsys.readouterr().out
+    tracked = json.loads(printed[printed.index("{") :])
+    assert (tracked["position_dims"], tracked["stride"], len(tracked["scores"])) == (9, 4, 1)
+    assert min(tracked[k] for k in ("reach_error", "executed_move", "plan_drift")) >= 0.0
 
     monkeypatch.setattr("sys.argv", ["plan_fidelity", str(run_dir), "--windows", "4"])
     runpy.run_path(str(REPO / "diagnostics" / "plan_fidelity.py"), run_name="__main__")
@@ -201,3 +211,18 @@ def test_the_diagnostics_take_a_kitchen_run_apart(user_data, tmp_path, monkeypat
     fidelity = json.loads(printed[printed.index("{") :])
     assert fidelity["position_dims"] == 9  # the arm's 7 joints and the hand's 2
     assert all(row["data_move"] >= 0.0 for row in fidelity["tokens"])
+
+
+def test_plan_tracking_measures_reach_and_drift_against_the_states_reached():
+    tracking = runpy.run_path(str(REPO / "diagnostics" / "plan_tracking.py"))["tracking"]
+    states = np.arange(9.0)[:, None] * np.array([[1.0, 0.0]])  # x moves 1 per step
+    stride, horizon = 2, 3
+    faithful = np.stack([states[t : t + stride * horizon : stride] for t in range(4)])
+    measured = tracking(states[:5], faithful, stride)
+    assert measured["reach_error"] == [0.0, 0.0] and measured["plan_drift"] == [0.0, 0.0]
+    assert measured["executed_move"] == [2.0, 2.0]
+    wandering = faithful.copy()
+    wandering[:, 1:, 1] = np.arange(4.0)[:, None]  # each plan's subgoals 1 higher in y
+    measured = tracking(states[:5], wandering, stride)
+    assert measured["reach_error"] == [0.0, 1.0]  # plan t's first subgoal sits at y = t
+    assert measured["plan_drift"] == [2.0, 2.0]  # plan t + 2 lifts them by 2
