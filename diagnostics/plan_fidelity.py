@@ -54,6 +54,7 @@ def main() -> None:
             run.step_conditioned,
             min_trained_step=run.min_trained_step,
         )
+        plans = run.plan_coordinates.from_flow(plans)
     dims = ROBOT_JOINTS if task.domain == "kitchen" else 2  # the state's leading positions
     data_xy = run.normalizer.unnormalize(windows)[..., :dims].numpy()
     plan_xy = run.normalizer.unnormalize(plans)[..., :dims].numpy()

@@ -63,6 +63,63 @@ class Normalizer:
 
 
 @dataclass
+class PlanCoordinates:
+    """The space the shortcut model's flow runs in: the normalised states themselves
+    (`scale` None, the paper's), or each token j >= 1 as its move from token 0, s_k,
+    divided by that move's std in the data (`scale` (H, obs_dim), row 0 unused).
+
+    A plan's near tokens move little from s_k: 0.2 std per dim four steps on in the
+    Kitchen, against the flow's unit noise. Relative coordinates give every token's
+    move unit scale, so the first subgoal, the one h executes, is learnt as finely as
+    the far ones. Token 0 stays s_k in both: sampling holds it there.
+    """
+
+    scale: np.ndarray | None = None
+    _on_device: dict[torch.device, torch.Tensor] = field(
+        default_factory=dict, init=False, repr=False, compare=False
+    )
+
+    @classmethod
+    def fit(cls, dataset: WindowDataset, max_windows: int = 100_000) -> PlanCoordinates:
+        """Each token's move std over up to `max_windows` evenly spaced windows."""
+        starts = torch.from_numpy(np.linspace(0, len(dataset) - 1, min(len(dataset), max_windows)))
+        windows = dataset.windows_at(starts.long()).double()
+        std = (windows[:, 1:] - windows[:, :1]).std(dim=0).numpy()
+        std = np.where(std < 1e-3, 1.0, std)  # a dim that never moves is left unscaled
+        return cls(np.concatenate([np.ones_like(std[:1]), std]).astype(np.float32))
+
+    def to_flow(self, plans: torch.Tensor, origin: torch.Tensor | None = None) -> torch.Tensor:
+        """Normalised plans (B, H, D) -> the flow's coordinates, the moves measured from
+        `origin` (B, D) and token 0 set to it (default: each plan's own token 0)."""
+        if self.scale is None:
+            return plans
+        start = plans[:, :1] if origin is None else origin[:, None]
+        moves = (plans[:, 1:] - start) / self._tensor(plans.device)[1:]
+        return torch.cat([start, moves], dim=1)
+
+    def from_flow(self, flow: torch.Tensor) -> torch.Tensor:
+        """The flow's coordinates (B, H, D) -> normalised plans."""
+        if self.scale is None:
+            return flow
+        states = flow[:, :1] + flow[:, 1:] * self._tensor(flow.device)[1:]
+        return torch.cat([flow[:, :1], states], dim=1)
+
+    def _tensor(self, device: torch.device) -> torch.Tensor:
+        if device not in self._on_device:
+            self._on_device[device] = torch.as_tensor(self.scale, device=device)
+        return self._on_device[device]
+
+    def state_dict(self) -> dict[str, list[list[float]] | None]:
+        return {"scale": None if self.scale is None else self.scale.tolist()}
+
+    @classmethod
+    def from_state_dict(cls, state: dict | None) -> PlanCoordinates:
+        """None (a checkpoint from before relative coordinates existed) is absolute."""
+        scale = None if state is None else state.get("scale")
+        return cls(None if scale is None else np.asarray(scale, np.float32))
+
+
+@dataclass
 class ReturnScaler:
     """Min-max map of returns to [-1, 1], so lambda_fea means the same on every task."""
 
@@ -165,6 +222,7 @@ class WindowDataset:
                 f"{episodes.action_dim}; pass episodes of the same task"
             )
         self.normalizer = normalizer or Normalizer.fit(steps.observations)
+        self.plan_coordinates = PlanCoordinates()  # absolute; training_windows may fit it
         rtg = returns_to_go(episodes, discount, absorbing_end, terminal_penalty, reward_shift)
         self.return_scaler = return_scaler or ReturnScaler(float(rtg.min()), float(rtg.max()))
         n = episodes.num_transitions
@@ -219,6 +277,10 @@ class WindowDataset:
         past = index > self._episode_last[starts][:, None]
         return torch.where(past, self._pad_index[starts][:, None], index)
 
+    def windows_at(self, starts: torch.Tensor) -> torch.Tensor:
+        """(B,) window starts -> their normalised windows (B, H, obs_dim)."""
+        return self._states[self.window_indices(starts.to(self._states.device))]
+
     def sample(
         self, batch_size: int, generator: torch.Generator, id_batch_size: int | None = None
     ) -> WindowBatch:
@@ -226,7 +288,7 @@ class WindowDataset:
         tuples, each drawn uniformly with replacement."""
         device = self._states.device
         starts = torch.randint(len(self), (batch_size,), generator=generator, device=device)
-        windows = self._states[self.window_indices(starts)]
+        windows = self.windows_at(starts)
         tuples = id_batch_size or batch_size
         pick = torch.randint(len(self._id_steps), (tuples,), generator=generator, device=device)
         k = self._id_steps[pick]

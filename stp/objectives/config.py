@@ -19,3 +19,7 @@ class ShortcutObjectiveConfig:
     # dim, the mean weight kept at 1; 1 is the paper's plain MSE. Mazes only. Default: the
     # task's under the cpu preset (AntMaze 30, measured), 1 under the paper preset.
     position_weight: float | None = None
+    # The flow's space: "absolute" runs it on the normalised states (the paper's);
+    # "relative" on each token's move from s_k, scaled to unit std per token
+    # (stp/data/windows.py, PlanCoordinates), so near tokens are learnt as finely as far ones.
+    plan_coordinates: Literal["absolute", "relative"] = "absolute"

@@ -138,10 +138,12 @@ class STPPlanner:
                     for i in index.tolist()
                 ]
             )  # (n*C, H, D)
+            coordinates = self.run.plan_coordinates
             if self.config.warm_start and self.previous is not None:
                 previous = self.previous[index]
                 if self.config.warm_start_shift:
                     previous = shift_one_step(previous, self.run.stride)
+                previous = coordinates.to_flow(previous, origin=state)  # moves from today's s_k
                 shape = noise.shape
                 x_start = warm_start(
                     previous[:, None], noise.view(n, c, *shape[1:]), self.config.warm_start_t
@@ -158,6 +160,7 @@ class STPPlanner:
                 self.run.step_conditioned,
                 min_trained_step=self.run.min_trained_step,
             )
+            plans = coordinates.from_flow(plans)
             scores = self.run.networks.critic(plans).view(n, c)
             plans_raw = self.run.normalizer.unnormalize(plans).view(n, c, h, -1)
             feasible = None

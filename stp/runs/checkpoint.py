@@ -3,7 +3,8 @@ atomically (a killed run never leaves a half-written file behind), read back and
 
 A checkpoint is a dict: `meta` (the facts resuming and planning need, below), `config`
 (the resolved TrainConfig), `networks`, `optimizer`, `generator` (rank 0's; `generators`
-holds every rank's under torchrun), `normalizer` and `return_scaler`.
+holds every rank's under torchrun), `normalizer`, `return_scaler` and `plan_coordinates`
+(the flow's space; absent from older checkpoints, which are absolute).
 """
 
 from __future__ import annotations
@@ -141,6 +142,7 @@ def checkpoint_payload(
         **({"generators": generators} if len(generators) > 1 else {}),
         "normalizer": dataset.normalizer.state_dict(),
         "return_scaler": dataset.return_scaler.state_dict(),
+        "plan_coordinates": dataset.plan_coordinates.state_dict(),
     }
 
 

@@ -5,12 +5,12 @@ from __future__ import annotations
 
 import contextlib
 import json
-from dataclasses import dataclass
+from dataclasses import dataclass, field
 from pathlib import Path
 
 import torch
 
-from stp.data.windows import Normalizer
+from stp.data.windows import Normalizer, PlanCoordinates
 from stp.device import resolve_device
 from stp.models.networks import STPNetworks
 from stp.runs.checkpoint import CheckpointError, load_checkpoint
@@ -127,6 +127,8 @@ class TrainedRun:
     step: int
     step_conditioned: bool  # trained with lambda_SC > 0: sampling passes d to the model
     min_trained_step: float  # smallest d > 0 it was trained on; smaller steps run as d = 0
+    # The space its shortcut model samples plans in (default: the normalised states).
+    plan_coordinates: PlanCoordinates = field(default_factory=PlanCoordinates)
 
 
 def load_run(run_dir: Path, device: str | torch.device = "cpu") -> TrainedRun:
@@ -156,6 +158,7 @@ def load_run(run_dir: Path, device: str | torch.device = "cpu") -> TrainedRun:
         step=meta["step"],
         step_conditioned=meta["step_conditioned"],
         min_trained_step=meta["min_trained_step"],
+        plan_coordinates=PlanCoordinates.from_state_dict(payload.get("plan_coordinates")),
     )
 
 

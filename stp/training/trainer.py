@@ -20,7 +20,7 @@ from __future__ import annotations
 import math
 import sys
 from contextlib import ExitStack
-from dataclasses import dataclass
+from dataclasses import dataclass, field
 from pathlib import Path
 from typing import Any
 
@@ -31,7 +31,13 @@ from stp.atomic import remove_stale_temporaries_in
 from stp.data.checks import check_task_dimensions, check_windows
 from stp.data.episodes import Episodes
 from stp.data.sources import load_training_episodes
-from stp.data.windows import Normalizer, ReturnScaler, WindowBatch, WindowDataset
+from stp.data.windows import (
+    Normalizer,
+    PlanCoordinates,
+    ReturnScaler,
+    WindowBatch,
+    WindowDataset,
+)
 from stp.device import check_bf16
 from stp.models.networks import STPNetworks
 from stp.objectives.critic import critic_loss
@@ -78,6 +84,7 @@ class TrainingState:
     replicas: Replicas  # the networks as a step calls them: DDP replicas, bf16 autocast
     ranks: Ranks  # this process's place in a data-parallel run (one rank without torchrun)
     state_weights: torch.Tensor | None = None  # shortcut loss weight per state dim (None: 1)
+    plan_coordinates: PlanCoordinates = field(default_factory=PlanCoordinates)  # the flow's
 
 
 def train(
@@ -147,6 +154,9 @@ def _train(
         normalizer=Normalizer.from_state_dict(payload["normalizer"]) if payload else None,
         return_scaler=ReturnScaler.from_state_dict(payload["return_scaler"]) if payload else None,
         id_episodes=id_episodes,
+        plan_coordinates=PlanCoordinates.from_state_dict(payload.get("plan_coordinates"))
+        if payload
+        else None,
     ).to(ranks.device)
 
     # 2. Build: networks, optimiser and the generator, restored when resuming.
@@ -234,10 +244,11 @@ def training_windows(
     normalizer: Normalizer | None = None,
     return_scaler: ReturnScaler | None = None,
     id_episodes: Episodes | None = None,
+    plan_coordinates: PlanCoordinates | None = None,
 ) -> WindowDataset:
     """The windows a run with `config` trains on (statistics from `id_episodes`, else
-    `episodes`, unless given)."""
-    return WindowDataset(
+    `episodes`, unless given), with the flow's coordinates its objective asks for."""
+    dataset = WindowDataset(
         episodes,
         config.horizon,
         config.stride,
@@ -253,6 +264,11 @@ def training_windows(
         else (),
         id_episodes=None if id_episodes is episodes else id_episodes,
     )
+    if plan_coordinates is not None:
+        dataset.plan_coordinates = plan_coordinates
+    elif config.objective.plan_coordinates == "relative":
+        dataset.plan_coordinates = PlanCoordinates.fit(dataset)
+    return dataset
 
 
 def resume_training(
@@ -348,7 +364,9 @@ def build(
     weights = state_weights(dataset.obs_dim, position_weight)
     if weights is not None:
         weights = weights.to(ranks.device)
-    return TrainingState(networks, optimizer, generator, step, replicas, ranks, weights)
+    return TrainingState(
+        networks, optimizer, generator, step, replicas, ranks, weights, dataset.plan_coordinates
+    )
 
 
 def restore_generator(
@@ -408,10 +426,12 @@ def train_step(state: TrainingState, batch: WindowBatch, config: TrainConfig) ->
     networks, objective = state.networks, config.objective
     replicas = state.replicas  # the networks under DDP and bf16 autocast, where enabled
     condition = batch.windows[:, 0]  # (B, obs_dim) the current state s_k
-    # Shortcut model: flow matching + self-consistency (objectives/shortcut.py). Its
-    # bootstrap targets come from the EMA copy unless `ema_targets` is off.
+    # Shortcut model: flow matching + self-consistency (objectives/shortcut.py), in the
+    # flow's coordinates. Its bootstrap targets come from the EMA copy unless
+    # `ema_targets` is off.
     teacher = replicas.ema_teacher if objective.ema_targets else replicas.online_teacher
-    targets = shortcut_targets(batch.windows, condition, teacher, objective, state.generator)
+    plans = state.plan_coordinates.to_flow(batch.windows)
+    targets = shortcut_targets(plans, condition, teacher, objective, state.generator)
     prediction = replicas.shortcut_model(targets.x_t, targets.t, targets.d, condition)
     loss_shortcut, terms = shortcut_loss(
         prediction, targets, objective.lambda_sc, state.state_weights

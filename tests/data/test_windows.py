@@ -9,7 +9,13 @@ import pytest
 import torch
 
 from stp.data.episodes import DatasetError, Episodes
-from stp.data.windows import Normalizer, ReturnScaler, WindowDataset, returns_to_go
+from stp.data.windows import (
+    Normalizer,
+    PlanCoordinates,
+    ReturnScaler,
+    WindowDataset,
+    returns_to_go,
+)
 
 # Three episodes: steps 0..3 (ends terminal), 4..9 (ends on a timeout), 10..12 (trailing,
 # no flag). Observation i is (i, 10 * episode + i^2 / 10), so every row is unique.
@@ -237,6 +243,35 @@ def test_normalizer_fit_and_state_dict_roundtrip(episodes: Episodes) -> None:
     constant = Normalizer.fit(np.ones((5, 2), np.float32))
     assert np.all(constant.std > 0)
     assert torch.isfinite(constant.normalize(torch.ones(3, 2))).all()
+
+
+def test_relative_plan_coordinates_give_each_tokens_move_unit_scale(episodes: Episodes) -> None:
+    ds = WindowDataset(episodes, horizon=3, stride=2, discount=0.5)
+    coordinates = PlanCoordinates.fit(ds)
+    windows = ds.windows_at(torch.arange(len(ds))).double()  # every window: N < the cap
+    flow = coordinates.to_flow(windows.float()).double()
+    torch.testing.assert_close(flow[:, 0], windows[:, 0])  # token 0 stays s_k
+    moves = windows[:, 1:] - windows[:, :1]
+    torch.testing.assert_close(flow[:, 1:].std(dim=0), torch.ones(2, 2, dtype=torch.float64))
+    torch.testing.assert_close(flow[:, 1:] * moves.std(dim=0), moves, atol=1e-5, rtol=1e-5)
+    back = coordinates.from_flow(flow.float()).double()
+    torch.testing.assert_close(back, windows, atol=1e-5, rtol=1e-5)
+    origin = torch.zeros(len(ds), 2)  # moves measured from another state: the warm start's
+    torch.testing.assert_close(coordinates.to_flow(windows.float(), origin)[:, 0], origin)
+
+    state = json.loads(json.dumps(coordinates.state_dict()))
+    np.testing.assert_array_equal(PlanCoordinates.from_state_dict(state).scale, coordinates.scale)
+    for absolute in (PlanCoordinates(), PlanCoordinates.from_state_dict(None)):
+        assert absolute.to_flow(windows) is windows and absolute.from_flow(windows) is windows
+    # A dim whose moves are constant is left unscaled instead of dividing by zero.
+    still = PlanCoordinates.fit(WindowDataset(_still_second_dim(), 3, 2, 0.5))
+    assert still.scale is not None and np.all(still.scale[1:, 1] == 1.0)
+
+
+def _still_second_dim() -> Episodes:
+    episodes = _episodes()
+    episodes.observations[:, 1] = 3.0
+    return episodes
 
 
 def test_dataset_uses_given_normalizer_and_scaler(episodes: Episodes) -> None:

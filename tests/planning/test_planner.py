@@ -8,7 +8,7 @@ import torch
 from torch import nn
 
 import stp.planning.planner as planner_module
-from stp.data.windows import Normalizer
+from stp.data.windows import Normalizer, PlanCoordinates
 from stp.models.networks import STPNetworks
 from stp.planning.config import PlannerConfig
 from stp.planning.planner import STPPlanner, shift_one_step
@@ -214,6 +214,32 @@ def test_walls_are_checked_in_raw_xy_and_warm_starts_in_normalised_space(monkeyp
     torch.testing.assert_close(
         sampler.calls[1]["x_start"], 0.7 * noise + 0.3 * previous, atol=1e-5, rtol=1e-5
     )
+
+
+def test_relative_coordinates_are_sampled_in_moves_and_planned_in_states(monkeypatch):
+    """The sampler works in the flow's coordinates (each token's scaled move from s_k); the
+    critic, h, the walls and the warm start's plan are states."""
+    scale = np.full((HORIZON, OBS), 2.0, np.float32)
+    run = dataclasses.replace(make_run(normalizer=WIDE), plan_coordinates=PlanCoordinates(scale))
+    run.networks.critic = LastVyCritic()
+    run.networks.inverse_dynamics = ScaledDisplacement()
+    raw = torch.tensor([hand_plan(THROUGH, 1.0), hand_plan(AROUND, 0.5)])
+    sampler = FakeSampler(run.plan_coordinates.to_flow(WIDE.normalize(raw)))
+    monkeypatch.setattr(planner_module, "sample_plans", sampler)
+    planner = STPPlanner(run, PlannerConfig(candidates=2), -np.ones(ACT), np.ones(ACT))
+    first = planner.act(START)
+    np.testing.assert_allclose(first.candidates[0], raw, atol=1e-5)  # states out
+    assert first.best.tolist() == [1]
+    ((_, next_state),) = run.networks.inverse_dynamics.inputs
+    torch.testing.assert_close(next_state, WIDE.normalize(raw[1:2, 1]))
+
+    moved = START + np.array([[0.5, 0.0, 0.0, 0.0]], np.float32)  # s_k has changed
+    planner.act(moved)
+    (noise,) = twin_noise(0, 1, (2, HORIZON, OBS), 2)[1:]
+    previous = WIDE.normalize(torch.as_tensor(first.candidates[0, 1]))[None]
+    previous[:, 0] = WIDE.normalize(torch.as_tensor(moved))
+    expected = 0.7 * noise + 0.3 * run.plan_coordinates.to_flow(previous)  # moves from today's
+    torch.testing.assert_close(sampler.calls[1]["x_start"], expected, atol=1e-5, rtol=1e-5)
 
 
 class AffineVelocity(nn.Module):

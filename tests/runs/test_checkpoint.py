@@ -11,7 +11,7 @@ import numpy as np
 import pytest
 import torch
 
-from stp.data.windows import Normalizer, ReturnScaler
+from stp.data.windows import Normalizer, PlanCoordinates, ReturnScaler
 from stp.models.config import ModelConfig, model_preset
 from stp.models.networks import STPNetworks
 from stp.objectives.config import ShortcutObjectiveConfig
@@ -53,6 +53,7 @@ def _dataset() -> SimpleNamespace:
         action_dim=2,
         normalizer=Normalizer(np.array([1, 2, 3, 4], np.float32), np.full(4, 2, np.float32)),
         return_scaler=ReturnScaler(-3.0, 7.0),
+        plan_coordinates=PlanCoordinates(np.full((8, 4), 0.5, np.float32)),
     )
 
 
@@ -234,7 +235,7 @@ def test_the_payload_holds_everything_a_resume_needs(tmp_path: Path, ranks: int)
     generators = [torch.Generator().manual_seed(rank).get_state() for rank in range(ranks)]
     payload = checkpoint_payload({"step": 3}, config, networks, optimizer, _dataset(), generators)
     expected = {"meta", "config", "networks", "optimizer", "generator", "normalizer",
-                "return_scaler"}  # fmt: skip
+                "return_scaler", "plan_coordinates"}  # fmt: skip
     assert set(payload) == (expected | {"generators"} if ranks > 1 else expected)
     assert payload["meta"] == {"step": 3}
     assert payload["config"] == config_to_dict(config)
@@ -247,6 +248,7 @@ def test_the_payload_holds_everything_a_resume_needs(tmp_path: Path, ranks: int)
         )
     assert payload["normalizer"] == {"mean": [1, 2, 3, 4], "std": [2, 2, 2, 2]}
     assert payload["return_scaler"] == {"low": -3.0, "high": 7.0}
+    assert payload["plan_coordinates"] == {"scale": [[0.5] * 4] * 8}
 
 
 @pytest.mark.parametrize("domain,obs_dim,action_dim,horizon", [("maze2d", 4, 2, 32),

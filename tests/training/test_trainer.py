@@ -302,3 +302,31 @@ def test_position_weight_trains_a_different_planner_and_is_saved(tiny_config: Tr
     for (name, a), b in zip(plain.networks.critic.named_parameters(),
                             weighted.networks.critic.parameters(), strict=True):  # fmt: skip
         torch.testing.assert_close(a, b, msg=name)
+
+
+def test_relative_plan_coordinates_are_fitted_saved_and_kept_on_resume(tiny_config: TrainConfig):
+    objective = dataclasses.replace(tiny_config.objective, plan_coordinates="relative")
+    run_dir = train(dataclasses.replace(tiny_config, objective=objective, steps=20), progress=False)
+    run, config = load_run(run_dir), read_config(run_dir)
+    scale = run.plan_coordinates.scale
+    assert scale is not None and scale.shape == (config.horizon, 4)  # maze2d: x, y, vx, vy
+    episodes, id_episodes = trainer.training_episodes(run.task, config.data)
+    fitted = trainer.training_windows(run.task, config, episodes, id_episodes=id_episodes)
+    assert (fitted.plan_coordinates.scale == scale).all()  # its own windows' fit
+
+    # Resuming keeps the checkpoint's coordinates (here doubled by hand), never refits.
+    paths = RunPaths(run_dir)
+    payload = load_checkpoint(paths.last)
+    payload["plan_coordinates"] = {"scale": (2 * scale).tolist()}
+    torch.save(payload, paths.last)
+    resume_training(run_dir, steps=30, progress=False)
+    resumed = load_run(run_dir)
+    assert resumed.step == 30 and (resumed.plan_coordinates.scale == 2 * scale).all()
+
+    # Same seed and batches, other coordinates: another planner.
+    other_dir = tiny_config.run_dir.parent / "absolute"
+    absolute = load_run(train(dataclasses.replace(tiny_config, run_dir=other_dir), progress=False))
+    assert absolute.plan_coordinates.scale is None
+    planner = [p for n, p in resumed.networks.named_parameters() if n.startswith("shortcut_model")]
+    other = [p for n, p in absolute.networks.named_parameters() if n.startswith("shortcut_model")]
+    assert not all(torch.equal(a, b) for a, b in zip(planner, other, strict=True))
