@@ -205,12 +205,16 @@ def test_the_diagnostics_take_a_kitchen_run_apart(user_data, tmp_path, monkeypat
     assert (tracked["position_dims"], tracked["stride"], len(tracked["scores"])) == (9, 4, 1)
     assert min(tracked[k] for k in ("reach_error", "executed_move", "plan_drift")) >= 0.0
 
-    monkeypatch.setattr("sys.argv", ["plan_fidelity", str(run_dir), "--windows", "4"])
+    args = ["--windows", "4", "--samples", "3", "--pool", "16"]
+    monkeypatch.setattr("sys.argv", ["plan_fidelity", str(run_dir), *args])
     runpy.run_path(str(REPO / "diagnostics" / "plan_fidelity.py"), run_name="__main__")
     printed = capsys.readouterr().out
     fidelity = json.loads(printed[printed.index("{") :])
     assert fidelity["position_dims"] == 9  # the arm's 7 joints and the hand's 2
     assert all(row["data_move"] >= 0.0 for row in fidelity["tokens"])
+    for row in fidelity["tokens"]:  # the mean of 3 plans is no farther than the 3 on average
+        assert row["samples_mean_error"] <= row["plan_error"] + 1e-6
+        assert row["data_neighbour_gap"] >= 0.0 and row["samples_spread"] >= 0.0
 
 
 def test_plan_tracking_measures_reach_and_drift_against_the_states_reached():
