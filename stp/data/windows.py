@@ -114,7 +114,7 @@ class PlanCoordinates:
 
     @classmethod
     def from_state_dict(cls, state: dict | None) -> PlanCoordinates:
-        """None (a checkpoint from before relative coordinates existed) is absolute."""
+        """None (a checkpoint without the entry) is absolute."""
         scale = None if state is None else state.get("scale")
         return cls(None if scale is None else np.asarray(scale, np.float32))
 

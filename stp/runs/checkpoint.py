@@ -4,7 +4,7 @@ atomically (a killed run never leaves a half-written file behind), read back and
 A checkpoint is a dict: `meta` (the facts resuming and planning need, below), `config`
 (the resolved TrainConfig), `networks`, `optimizer`, `generator` (rank 0's; `generators`
 holds every rank's under torchrun), `normalizer`, `return_scaler` and `plan_coordinates`
-(the flow's space; absent from older checkpoints, which are absolute).
+(the flow's space; a checkpoint without it is absolute).
 """
 
 from __future__ import annotations
