@@ -36,9 +36,9 @@ def main() -> None:
     parser.add_argument("--out", type=Path, required=True, help="output directory")
     parser.add_argument(
         "--domain",
-        choices=sorted({*IQL_SETTINGS, "locomotion", "maze2d"}),
         default="locomotion",
-        help="the file's domain, which picks IQL's settings",
+        help=f"the file's task domain: IQL's own settings for {', '.join(IQL_SETTINGS)}, "
+        "its locomotion ones for any other",
     )
     args = parser.parse_args()
     with h5py.File(args.data, "r") as f:
