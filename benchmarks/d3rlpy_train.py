@@ -19,7 +19,8 @@ import h5py
 import numpy as np
 
 # IQL's per-domain (expectile, temperature, actor dropout), from its paper's appendix;
-# every other domain takes its locomotion settings (0.7, 3.0, no dropout).
+# every other domain takes its locomotion settings.
+IQL_LOCOMOTION: tuple[float, float, float | None] = (0.7, 3.0, None)
 IQL_SETTINGS: dict[str, tuple[float, float, float | None]] = {
     "antmaze": (0.9, 10.0, None),
     "kitchen": (0.7, 0.5, 0.1),
@@ -57,7 +58,7 @@ def main() -> None:
     d3rlpy.seed(args.seed)
     scaler = d3rlpy.preprocessing.StandardObservationScaler()
     if args.algo == "iql":
-        expectile, weight_temp, actor_dropout = IQL_SETTINGS.get(args.domain, (0.7, 3.0, None))
+        expectile, weight_temp, actor_dropout = IQL_SETTINGS.get(args.domain, IQL_LOCOMOTION)
         config = d3rlpy.algos.IQLConfig(
             observation_scaler=scaler,
             batch_size=256,

@@ -44,7 +44,8 @@ def test_tasks_prints_the_registry(capsys):
     [
         (["data", "generate", "maze2d-nowhere"], "unknown task 'maze2d-nowhere'"),
         (["data", "generate", "pen-expert"], "maze2d, antmaze, locomotion and kitchen"),
-        (["evaluate", "/nonexistent/run"], "not a run directory"),
+        (["evaluate", "/nonexistent/run"], "/nonexistent/run: no such run directory"),
+        (["evaluate", "/"], "/: not a run directory (no config.json or checkpoints/last.pt)"),
         (["evaluate", "/nonexistent/run", "--device", "tpu"], "unknown --device 'tpu'"),
         (["train", "maze2d-umaze", "--device", "cpu", "--bf16"], "--bf16 is offered on CUDA"),
         (["run", "maze2d-umaze", "--device", "cpu", "--bf16"], "--bf16 is offered on CUDA"),

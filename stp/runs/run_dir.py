@@ -81,7 +81,12 @@ def read_config(run_dir: Path) -> RunConfig:
     if not paths.config.is_file():
         if paths.last.is_file():  # config.json lost: every checkpoint keeps a copy
             return _saved(config_from_dict(load_checkpoint(paths.last)["config"]), paths.last)
-        raise FileNotFoundError(f"{paths.config}: not a run directory (no config.json)")
+        if not paths.root.is_dir():
+            raise FileNotFoundError(f"{paths.root}: no such run directory")
+        raise FileNotFoundError(
+            f"{paths.root}: not a run directory (no config.json or checkpoints/last.pt); "
+            "pass the folder that `stp train` wrote"
+        )
     fix = "fix it, or delete it to use the copy kept in checkpoints/last.pt"
     try:
         return _saved(config_from_dict(json.loads(paths.config.read_text())), paths.config)
