@@ -318,8 +318,8 @@ def _kitchen_tasks() -> list[TaskSpec]:
                 # FrankaKitchen-v1 reports completed subtasks, not info["success"].
                 reports_success=False,
                 # 24k steps: on episode seeds 1000..1019 seed 0 scored 1.2 / 7.5 / 15.0 /
-                # 11.2 (partial) and 1.2 / 1.2 / 7.5 / 8.8 (mixed) at 6k / 12k / 18k / 24k
-                # (docs/design.md, "The inverse dynamics' batch").
+                # 11.2 (partial) and 1.2 / 1.2 / 7.5 / 8.8 (mixed) at 6k / 12k / 18k / 24k,
+                # and 8.8 at 48k on partial (docs/design.md, "The inverse dynamics' batch").
                 train_steps=24_000,
                 # h on 256 tuples per step at lr 1e-3, as AntMaze's: walking the data's own
                 # subgoals it completes 2.4 / 1.6 targets per episode (partial / mixed;
