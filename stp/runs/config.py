@@ -13,7 +13,7 @@ import tyro
 
 from stp.data.minari_tasks import task_named
 from stp.data.sources import recorded_environment
-from stp.models.config import ModelConfig, model_preset
+from stp.models.config import PRESETS, ModelConfig, model_preset
 from stp.objectives.config import ShortcutObjectiveConfig
 from stp.tasks import TaskSpec
 
@@ -42,6 +42,8 @@ class TrainConfig:
     # task name from `stp tasks`, or minari:<dataset-id> for a local Minari dataset
     task: tyro.conf.Positional[str] = "maze2d-umaze"
     preset: Literal["cpu", "paper"] = "cpu"  # network sizes, see PRESETS
+    width: int | None = None  # the shortcut model's DiT width; default: the preset's
+    depth: int | None = None  # its DiT blocks; default: the preset's
     steps: int | None = None  # gradient steps; default: the task's train_steps
     batch_size: int = 64  # windows per step and process (torchrun: world size x this in all)
     lr: float = 3e-4  # AdamW learning rate for all three networks
@@ -81,6 +83,9 @@ class TrainConfig:
             "--weight-decay finite and >= 0": 0 <= self.weight_decay < math.inf,
             "--grad-clip finite and > 0": 0 < self.grad_clip < math.inf,
             "--ema-decay in (0, 1)": 0 < self.ema_decay < 1,
+            "--width a positive multiple of the preset's attention heads": self.width is None
+            or (self.width > 0 and self.width % PRESETS[self.preset].heads == 0),
+            "--depth >= 1": self.depth is None or self.depth >= 1,
             "--seed in [0, 2^32)": 0 <= self.seed < 2**32,
             "--data.seed in [0, 2^32)": 0 <= self.data.seed < 2**32,
             "--data.num-transitions >= 1": self.data.num_transitions is None
@@ -179,14 +184,30 @@ def resolve_config(config: TrainConfig) -> RunConfig:
             "stride": task.stride if config.stride is None else config.stride,
             "discount": config.discount if config.discount is not None else discount,
             "reward_shift": reward_shift if config.reward_shift is None else config.reward_shift,
-            "model": config.model or model_preset(config.preset, task.domain),
-            "run_dir": config.run_dir
-            or Path("runs") / f"{config.task}-{config.preset}-seed{config.seed}",
+            "model": config.model or sized_model(config, task.domain),
+            "run_dir": config.run_dir or Path("runs") / default_run_name(config),
             "objective": dataclasses.replace(config.objective, position_weight=weight),
             "id_batch_size": config.id_batch_size or task.id_batch_size,
             "id_lr": config.id_lr or task.id_lr,
         }
     )
+
+
+def default_run_name(config: TrainConfig) -> str:
+    """<task>-<preset>[-w<width>][-d<depth>]-seed<seed>: sizes that differ, differ by name."""
+    sizes = f"-w{config.width}" if config.width is not None else ""
+    sizes += f"-d{config.depth}" if config.depth is not None else ""
+    return f"{config.task}-{config.preset}{sizes}-seed{config.seed}"
+
+
+def sized_model(config: TrainConfig, domain: str) -> ModelConfig:
+    """The preset's network sizes, with the DiT's width and depth where given."""
+    model = model_preset(config.preset, domain)
+    if config.width is not None:
+        model.hidden = config.width
+    if config.depth is not None:
+        model.depth = config.depth
+    return model
 
 
 def run_task(config: TrainConfig) -> TaskSpec:

@@ -2,6 +2,8 @@
 
 from __future__ import annotations
 
+import pytest
+
 from stp.runs.config import TrainConfig, resolve_config
 
 
@@ -14,3 +16,23 @@ def test_antmaze_and_kitchen_train_their_inverse_dynamics_on_their_own_batch_and
     assert (maze.id_batch_size, maze.id_lr) == (None, None)  # the planner's batch and lr
     given = resolve_config(TrainConfig(task="antmaze-medium-play", id_batch_size=64, id_lr=3e-4))
     assert (given.id_batch_size, given.id_lr) == (64, 3e-4)
+
+
+def test_width_and_depth_resize_the_presets_dit_and_name_the_run():
+    default = resolve_config(TrainConfig(task="kitchen-partial"))
+    wide = resolve_config(TrainConfig(task="kitchen-partial", width=128))
+    deep = resolve_config(TrainConfig(task="antmaze-medium-play", preset="paper", depth=4))
+    assert (default.model.hidden, default.model.depth) == (64, 2)
+    assert (wide.model.hidden, wide.model.depth, wide.model.heads) == (128, 2, 4)
+    assert (deep.model.hidden, deep.model.depth) == (256, 4)  # not the paper's AntMaze 8
+    assert wide.model.critic_hidden == default.model.critic_hidden  # the DiT's alone
+    assert str(default.run_dir) == "runs/kitchen-partial-cpu-seed0"
+    assert str(wide.run_dir) == "runs/kitchen-partial-cpu-w128-seed0"
+    assert str(deep.run_dir) == "runs/antmaze-medium-play-paper-d4-seed0"
+
+
+def test_a_width_the_heads_do_not_divide_is_refused():
+    with pytest.raises(ValueError, match="--width a positive multiple"):
+        TrainConfig(task="kitchen-partial", width=66)
+    with pytest.raises(ValueError, match="--depth >= 1"):
+        TrainConfig(task="kitchen-partial", depth=0)
