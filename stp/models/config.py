@@ -26,8 +26,15 @@ PRESETS: dict[str, ModelConfig] = {
 }
 
 
-def model_preset(preset: str, domain: str) -> ModelConfig:
+def model_preset(
+    preset: str, domain: str, width: int | None = None, depth: int | None = None
+) -> ModelConfig:
+    """The preset's sizes for `domain`, with the DiT's width and depth where given."""
     config = dataclasses.replace(PRESETS[preset])
     if preset == "paper" and domain == "antmaze":
         config.depth = 8
+    if width is not None:
+        config.hidden = width
+    if depth is not None:
+        config.depth = depth
     return config

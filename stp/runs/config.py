@@ -63,7 +63,7 @@ class TrainConfig:
     # step_*.pt files kept besides last.pt, newest first (None: all). They are what a
     # resume falls back on when last.pt is unreadable, and a run's earlier steps to play.
     keep_checkpoints: int | None = None
-    run_dir: Path | None = None  # default: runs/<task>-<preset>-seed<seed>
+    run_dir: Path | None = None  # default: runs/<task>-<preset>[-w<width>][-d<depth>]-seed<seed>
     objective: ShortcutObjectiveConfig = field(default_factory=ShortcutObjectiveConfig)
     data: DataConfig = field(default_factory=DataConfig)
     # Network sizes; filled from `preset` by the trainer and saved with the run.
@@ -184,7 +184,8 @@ def resolve_config(config: TrainConfig) -> RunConfig:
             "stride": task.stride if config.stride is None else config.stride,
             "discount": config.discount if config.discount is not None else discount,
             "reward_shift": reward_shift if config.reward_shift is None else config.reward_shift,
-            "model": config.model or sized_model(config, task.domain),
+            "model": config.model
+            or model_preset(config.preset, task.domain, config.width, config.depth),
             "run_dir": config.run_dir or Path("runs") / default_run_name(config),
             "objective": dataclasses.replace(config.objective, position_weight=weight),
             "id_batch_size": config.id_batch_size or task.id_batch_size,
@@ -198,16 +199,6 @@ def default_run_name(config: TrainConfig) -> str:
     sizes = f"-w{config.width}" if config.width is not None else ""
     sizes += f"-d{config.depth}" if config.depth is not None else ""
     return f"{config.task}-{config.preset}{sizes}-seed{config.seed}"
-
-
-def sized_model(config: TrainConfig, domain: str) -> ModelConfig:
-    """The preset's network sizes, with the DiT's width and depth where given."""
-    model = model_preset(config.preset, domain)
-    if config.width is not None:
-        model.hidden = config.width
-    if config.depth is not None:
-        model.depth = config.depth
-    return model
 
 
 def run_task(config: TrainConfig) -> TaskSpec:
