@@ -76,8 +76,10 @@ def evaluated(
     run_dir: Path, planner: PlannerConfig, episodes: int, seed: int = 0, device: str = "cpu"
 ) -> dict:
     """The run's evaluation JSON for these settings, computed only if not there yet (or,
-    on Maze2D, if it was made under PointMaze's start rule rather than D4RL's)."""
-    task = get_task(read_config(run_dir).task)
+    on Maze2D, if it was made under PointMaze's start rule rather than D4RL's), with the
+    run's training time and DiT sizes."""
+    config = read_config(run_dir)
+    task = get_task(config.task)
     planner = planner.resolve(task)
     cached = RunPaths(run_dir).evaluation(planner.label(), trained_step(run_dir), episodes, seed)
     cached.parent.mkdir(parents=True, exist_ok=True)
@@ -89,7 +91,8 @@ def evaluated(
                 run_dir, planner, episodes=episodes, seed=seed, progress=False, device=device
             )
             result = json.loads(cached.read_text())
-    return {**result, "train_seconds": logged_train_seconds(run_dir)}
+    sizes = {"width": config.model.hidden, "depth": config.model.depth}
+    return {**result, "train_seconds": logged_train_seconds(run_dir), **sizes}
 
 
 def logged_train_seconds(run_dir: Path) -> float | None:

@@ -19,6 +19,8 @@ import sys
 from collections.abc import Iterable
 from pathlib import Path
 
+from stp.models.config import PRESETS
+from stp.runs.config import TrainConfig, resolve_config
 from stp.tasks import get_task
 
 ROOT = Path(__file__).resolve().parents[1]
@@ -97,14 +99,20 @@ def condition(record: dict) -> str:
     return ""
 
 
+def default_width(task: str) -> int:
+    """The DiT width `stp train <task>` gives the cpu preset (the task may widen it)."""
+    return resolve_config(TrainConfig(task=task)).model.hidden
+
+
 def rank(record: dict) -> tuple:
     """Higher is the better headline: the reported episode seeds (0 on; the others are for
-    choosing settings), the current rules, the task's steps, more seeds."""
+    choosing settings), the current rules, the task's steps and width, more seeds."""
     return (
         record["episode_seeds"].startswith("0.."),
         record.get("starts", "d4rl") == "d4rl",
         record.get("env", "d4rl") == "d4rl",
         record["train_steps"] == get_task(record["task"]).train_steps,
+        record.get("width", default_width(record["task"])) == default_width(record["task"]),
         record["seeds"],
         record["date"],
     )
@@ -157,6 +165,10 @@ def command(record: dict, domain: str) -> str:
     trained_here = record["variant"] not in BASELINES and record.get("preset") == "cpu"
     if trained_here and record["train_steps"] != get_task(record["task"]).train_steps:
         line += f" --steps {record['train_steps']}"
+    if trained_here and record.get("width", default_width(record["task"])) != default_width(
+        record["task"]
+    ):
+        line += f" --width {record['width']}"
     if first != "0":
         line += f" --episode-seed {first}"
     return line
@@ -166,6 +178,15 @@ def steps(record: dict) -> str:
     """Training steps in thousands ("-" for a reference policy, which is not trained)."""
     n = record.get("train_steps")
     return "-" if n is None else f"{n / 1000:g}k"
+
+
+def sizes(record: dict) -> str:
+    """The preset, with the DiT width where it is not the preset's own (cpu w128)."""
+    preset = record.get("preset", "cpu")
+    width = record.get("width")
+    if preset in PRESETS and width is not None and width != PRESETS[preset].hidden:
+        return f"{preset} w{width}"
+    return preset
 
 
 def paper_scores() -> dict[str, dict]:
@@ -205,7 +226,7 @@ def score_table() -> list[str]:
                     score(ours),
                     score(sticky) if sticky else "-",
                     f"{ours['seeds']} × {ours['episodes']}",
-                    f"{ours.get('preset', 'cpu')}, {steps(ours)}",
+                    f"{sizes(ours)}, {steps(ours)}",
                     score(paper[task]) if task in paper else "-",
                     base_text,
                     note(ours),
@@ -248,14 +269,14 @@ def domain_section(domain: str) -> list[str]:
                     score(ours),
                     ", ".join(f"{v:.1f}" for v in ours["per_seed"]),
                     f"{ours['seeds']} × {ours['episodes']}",
-                    steps(ours),
+                    f"{sizes(ours)}, {steps(ours)}",
                     condition(ours) or "-",
                     score(paper[task]) if task in paper else "-",
                     baseline_text(base, ours),
                     ours["date"],
                 ]
             )
-    header = ["task", "protocol", "STP", "per seed", "seeds × episodes", "steps"]
+    header = ["task", "protocol", "STP", "per seed", "seeds × episodes", "preset, steps"]
     header += ["conditions", "paper's STP", "best baseline", "date"]
     if rows:
         lines += ["STP with the task's defaults:", "", *table(header, rows), ""]
@@ -280,7 +301,7 @@ def domain_section(domain: str) -> list[str]:
             score(r),
             f"{r['seeds']} × {r['episodes']}",
             r["episode_seeds"],
-            steps(r),
+            f"{sizes(r)}, {steps(r)}",
             condition(r) or "-",
             r.get("planner", "-"),
             r["date"],
@@ -288,7 +309,7 @@ def domain_section(domain: str) -> list[str]:
         for r in rest
     ]
     header = ["task", "variant", "protocol", "score", "seeds × episodes", "episode seeds"]
-    header += ["steps", "conditions", "planner", "date"]
+    header += ["preset, steps", "conditions", "planner", "date"]
     lines += [f"Every {TITLES[domain]} record (ablations, baselines, references):", ""]
     lines += [*table(header, rows), ""]
     return lines

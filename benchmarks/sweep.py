@@ -26,7 +26,9 @@ kitchen.json, whose records say `data: "scripted"`), one per (task, variant, pro
 episode seeds, training steps, AntMaze environment, Maze2D start rule, training seeds),
 replacing older ones: a sweep over seed 1 alone writes beside the record over 0 1 2. A
 trained variant's records carry `train_seconds`, its mean training wall time over seeds
-(STP's summed from log.csv, a baseline's d3rlpy fit), so budgets can be compared.
+(STP's summed from log.csv, a baseline's d3rlpy fit), so budgets can be compared, and
+STP's records its DiT's `width` and `depth` (`--width` trains another width; a record of
+another width stands beside the task's).
 
     python benchmarks/sweep.py --tasks maze2d-medium --seeds 0 1 2 --episodes 50 \\
         --variants stp stp-no-warm-start stp-no-psi stp-k1-no-warm-start
@@ -145,10 +147,12 @@ def train_config(
     root: Path,
     variant: str = "stp",
     base: TrainConfig | None = None,
+    width: int | None = None,
 ) -> RunConfig:
     """The resolved config of one run, `<root>/<task>[-<name>]-seed<S>` (see TRAININGS).
 
-    `base` holds every other setting (the defaults when None; a test's tiny data and sizes).
+    `base` holds every other setting (the defaults when None; a test's tiny data and sizes);
+    `width` resizes its DiT (None: base's, by default the task's).
     """
     base = base or TrainConfig()
     name, changes = TRAININGS.get(variant, ("", {}))
@@ -163,6 +167,7 @@ def train_config(
             task=task,
             steps=steps,
             seed=seed,
+            width=base.width if width is None else width,
             run_dir=root / "-".join(filter(None, (task, name, f"seed{seed}"))),
             **parts,
         )
@@ -201,6 +206,7 @@ class Sweep:
     episode_seed: int  # first episode seed
     root: Path | None  # run directories: <root>/<task>[-<name>]-seed<S>; runs/<domain>
     baseline_steps: int = 20_000  # gradient steps of the d3rlpy baselines
+    width: int | None = None  # DiT width of STP's runs (None: the task's)
 
 
 def run_sweep(
@@ -224,13 +230,17 @@ def run_sweep(
         return split_variant(variant)[0]
 
     configs = {
-        (task, seed, trained): train_config(task, seed, sweep.steps, root(task), trained, base)
+        (task, seed, trained): train_config(
+            task, seed, sweep.steps, root(task), trained, base, sweep.width
+        )
         for task in sweep.tasks
         for trained in sorted({training(v) for v in planners})
         for seed in sweep.seeds
     }
     first = {
-        task: train_config(task, sweep.seeds[0], sweep.steps, root(task), base=base)
+        task: train_config(
+            task, sweep.seeds[0], sweep.steps, root(task), base=base, width=sweep.width
+        )
         for task in sweep.tasks
     }
     trains = planners or any(v in BASELINES for v in sweep.variants)
@@ -359,6 +369,8 @@ def records(
                 else "reference"
                 if variant in REFERENCES
                 else "cpu",
+                # STP's DiT (the cpu preset's is 64 x 2; the task may widen it)
+                **({k: results[0][k] for k in ("width", "depth")} if "width" in results[0] else {}),
                 "date": time.strftime("%Y-%m-%d", time.gmtime()),
                 **({"env": environment} if environment is not None else {}),
                 # kitchen files here are made by scripted controllers, not D4RL's people
@@ -378,7 +390,7 @@ def planner_label(result: dict) -> str:
 # alone, say) writes a record beside the one over 0 1 2 instead of replacing it.
 MERGE_KEY = (
     "task", "variant", "protocol", "episode_seeds", "train_steps", "env", "starts",
-    "training_seeds",
+    "training_seeds", "width", "depth",
 )  # fmt: skip
 
 
@@ -412,6 +424,13 @@ def main() -> None:
         "--baseline-steps", type=int, default=20_000, help="gradient steps of bc and iql"
     )
     parser.add_argument("--steps", type=int, default=None, help="training steps (task default)")
+    parser.add_argument(
+        "--width",
+        type=int,
+        default=None,
+        help="STP's DiT width (task default; as with "
+        "--steps, runs of another width need another --root)",
+    )
     parser.add_argument("--episodes", type=int, default=50)
     parser.add_argument(
         "--episode-seed", type=int, default=0, help="first episode seed (tune on 1000+)"
@@ -436,7 +455,7 @@ def main() -> None:
     args = parser.parse_args()
     sweep = Sweep(
         args.tasks, args.seeds, args.variants, args.steps, args.episodes, args.episode_seed,
-        args.root, args.baseline_steps,
+        args.root, args.baseline_steps, args.width,
     )  # fmt: skip
     gpus = args.gpus_per_job
     if gpus is None:

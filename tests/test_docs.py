@@ -131,6 +131,18 @@ def test_the_headline_record_is_the_current_rules_at_the_tasks_steps():
     assert report.baseline_text(iql, current) == "IQL 50.0 (PointMaze starts)"
 
 
+def test_a_record_of_another_width_is_no_headline_and_names_its_width():
+    sys.path.insert(0, str(REPO / "benchmarks"))
+    import report
+
+    default = a_record(starts="d4rl", preset="cpu", width=64, depth=2, score_mean=200.0)
+    wide = {**default, "width": 128, "score_mean": 210.0, "date": "2026-12-15"}
+    assert report.headline([wide, default], "maze2d-large") is default
+    assert report.command(wide, "maze2d").endswith("--variants stp --width 128")
+    assert report.command(default, "maze2d").endswith("--variants stp")
+    assert (report.sizes(wide), report.sizes(default)) == ("cpu w128", "cpu")
+
+
 def test_the_best_baseline_is_each_algorithms_fullest_record():
     sys.path.insert(0, str(REPO / "benchmarks"))
     import report

@@ -66,6 +66,8 @@ def test_a_tiny_sweep_on_ray_gives_the_records_of_a_local_one(
         "maze2d-umaze-seed0",
         "maze2d-umaze-seed1",
     ]
+    sizes = (base.model.hidden, base.model.depth)
+    assert all((r["width"], r["depth"]) == sizes for r in on_ray)  # the runs' own DiT
 
 
 @pytest.mark.parametrize("algo", ["bc", "iql"])
@@ -122,6 +124,8 @@ def test_variants_that_train_differently_get_their_own_run(tmp_path: Path):
     assert (h.id_batch_size, h.id_lr, plain.id_batch_size, plain.id_lr) == (256, 1e-3, None, None)
     # A planner-only variant plays the default run.
     assert sweeps.train_config("maze2d-umaze", 1, 100, tmp_path, "stp-k1") == plain
+    wide = sweeps.train_config("maze2d-umaze", 1, 100, tmp_path, "stp-id256", width=128)
+    assert (wide.model.hidden, wide.id_batch_size, wide.run_dir) == (128, 256, h.run_dir)
 
 
 def test_records_merge_by_start_rule_and_environment(tmp_path: Path):
@@ -143,6 +147,8 @@ def test_records_merge_by_start_rule_and_environment(tmp_path: Path):
         ("maze2d-umaze", "d4rl"): 154.8,
     }
     assert len(records) == 3
+    sweeps.merge([{**base, "starts": "d4rl", "width": 128, "score_mean": 160.0}], path)
+    assert len(json.loads(path.read_text())) == 4  # another width: another measurement
 
 
 def test_kitchen_reference_records_say_their_data_are_scripted(
