@@ -22,10 +22,10 @@ from _common import matmul_flops, save, table
 from torch.utils.flop_counter import FlopCounterMode
 
 from stp.data.windows import Normalizer
+from stp.models.config import model_preset
 from stp.models.networks import STPNetworks
 from stp.planning.config import PlannerConfig
 from stp.planning.planner import STPPlanner
-from stp.runs.config import model_preset
 from stp.runs.run_dir import TrainedRun
 from stp.tasks import get_task
 
