@@ -14,6 +14,7 @@ committed documents differ from what this script writes.
 from __future__ import annotations
 
 import argparse
+import functools
 import json
 import sys
 from collections.abc import Iterable
@@ -99,6 +100,7 @@ def condition(record: dict) -> str:
     return ""
 
 
+@functools.cache
 def default_width(task: str) -> int:
     """The DiT width `stp train <task>` gives the cpu preset (the task may widen it)."""
     return resolve_config(TrainConfig(task=task)).model.hidden
@@ -181,12 +183,16 @@ def steps(record: dict) -> str:
 
 
 def sizes(record: dict) -> str:
-    """The preset, with the DiT width where it is not the preset's own (cpu w128)."""
+    """The preset, with the DiT width where it or the task's is not the preset's own
+    (`cpu w128`; every Kitchen record, since the Kitchen widens the cpu preset)."""
     preset = record.get("preset", "cpu")
     width = record.get("width")
-    if preset in PRESETS and width is not None and width != PRESETS[preset].hidden:
-        return f"{preset} w{width}"
-    return preset
+    if preset not in PRESETS or width is None:
+        return preset
+    own = PRESETS[preset].hidden
+    if width == own and default_width(record["task"]) == own:
+        return preset
+    return f"{preset} w{width}"
 
 
 def paper_scores() -> dict[str, dict]:

@@ -51,6 +51,7 @@ class TaskSpec:
     relative_xy: bool = False  # inverse dynamics ignores the absolute position (mazes)
     reports_success: bool = True  # the env sets info["success"]; False prints success n/a
     train_steps: int = 6000  # gradient steps when --steps is not given (cpu preset)
+    width: int | None = None  # DiT width when --width is not given (cpu preset; None: its 64)
     # x, y weight in the shortcut loss under the cpu preset (see ShortcutObjectiveConfig)
     position_weight: float = 1.0
     # the inverse dynamics' own batch and learning rate when --id-batch-size / --id-lr are
@@ -321,6 +322,10 @@ def _kitchen_tasks() -> list[TaskSpec]:
                 # 11.2 (partial) and 1.2 / 1.2 / 7.5 / 8.8 (mixed) at 6k / 12k / 18k / 24k,
                 # and 8.8 at 48k on partial (docs/design.md, "The inverse dynamics' batch").
                 train_steps=24_000,
+                # A DiT of width 128, not the cpu preset's 64: seed 0 on partial scored 38.8
+                # against 11.2 on those episodes at 24k; over 3 seeds on episodes 0..49 28.2
+                # against 15.0, training 2.8x as long (docs/design.md).
+                width=128,
                 # h on 256 tuples per step at lr 1e-3, as AntMaze's: walking the data's own
                 # subgoals it completes 2.4 / 1.6 targets per episode (partial / mixed;
                 # the data 2.8 / 1.5), on the planner's 64 at 3e-4 0.8 / 0.6

@@ -141,6 +141,11 @@ def test_a_record_of_another_width_is_no_headline_and_names_its_width():
     assert report.command(wide, "maze2d").endswith("--variants stp --width 128")
     assert report.command(default, "maze2d").endswith("--variants stp")
     assert (report.sizes(wide), report.sizes(default)) == ("cpu w128", "cpu")
+    kitchen = {**default, "task": "kitchen-mixed"}  # the Kitchen widens the cpu preset
+    assert (
+        report.sizes(kitchen) == "cpu w64" and report.sizes({**kitchen, "width": 128}) == "cpu w128"
+    )
+    assert report.command(kitchen, "kitchen").endswith("--variants stp --width 64")
 
 
 def test_the_best_baseline_is_each_algorithms_fullest_record():

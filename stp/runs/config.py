@@ -42,7 +42,7 @@ class TrainConfig:
     # task name from `stp tasks`, or minari:<dataset-id> for a local Minari dataset
     task: tyro.conf.Positional[str] = "maze2d-umaze"
     preset: Literal["cpu", "paper"] = "cpu"  # network sizes, see PRESETS
-    width: int | None = None  # the shortcut model's DiT width; default: the preset's
+    width: int | None = None  # the shortcut model's DiT width; default: the task's, else preset's
     depth: int | None = None  # its DiT blocks; default: the preset's
     steps: int | None = None  # gradient steps; default: the task's train_steps
     batch_size: int = 64  # windows per step and process (torchrun: world size x this in all)
@@ -166,6 +166,10 @@ def resolve_config(config: TrainConfig) -> RunConfig:
         )
     if weight is None:
         weight = task.position_weight if config.preset == "cpu" else 1.0
+    width = config.width
+    if width is None and config.preset == "cpu":
+        width = task.width
+    sized = dataclasses.replace(config, width=width)
     discount, reward_shift = task.discount, task.reward_shift
     if task.domain == "maze2d" and config.data.maze_paths == "arrivals":
         discount, reward_shift = 0.99, 0.0  # the sparse-reward target of those episodes
@@ -184,9 +188,9 @@ def resolve_config(config: TrainConfig) -> RunConfig:
             "stride": task.stride if config.stride is None else config.stride,
             "discount": config.discount if config.discount is not None else discount,
             "reward_shift": reward_shift if config.reward_shift is None else config.reward_shift,
-            "model": config.model
-            or model_preset(config.preset, task.domain, config.width, config.depth),
-            "run_dir": config.run_dir or Path("runs") / default_run_name(config),
+            "width": width,
+            "model": config.model or model_preset(config.preset, task.domain, width, config.depth),
+            "run_dir": config.run_dir or Path("runs") / default_run_name(sized),
             "objective": dataclasses.replace(config.objective, position_weight=weight),
             "id_batch_size": config.id_batch_size or task.id_batch_size,
             "id_lr": config.id_lr or task.id_lr,

@@ -19,16 +19,26 @@ def test_antmaze_and_kitchen_train_their_inverse_dynamics_on_their_own_batch_and
 
 
 def test_width_and_depth_resize_the_presets_dit_and_name_the_run():
-    default = resolve_config(TrainConfig(task="kitchen-partial"))
-    wide = resolve_config(TrainConfig(task="kitchen-partial", width=128))
+    default = resolve_config(TrainConfig(task="maze2d-umaze"))
+    wide = resolve_config(TrainConfig(task="maze2d-umaze", width=128))
     deep = resolve_config(TrainConfig(task="antmaze-medium-play", preset="paper", depth=4))
-    assert (default.model.hidden, default.model.depth) == (64, 2)
+    assert (default.model.hidden, default.model.depth, default.width) == (64, 2, None)
     assert (wide.model.hidden, wide.model.depth, wide.model.heads) == (128, 2, 4)
     assert (deep.model.hidden, deep.model.depth) == (256, 4)  # not the paper's AntMaze 8
     assert wide.model.critic_hidden == default.model.critic_hidden  # the DiT's alone
-    assert str(default.run_dir) == "runs/kitchen-partial-cpu-seed0"
-    assert str(wide.run_dir) == "runs/kitchen-partial-cpu-w128-seed0"
+    assert str(default.run_dir) == "runs/maze2d-umaze-cpu-seed0"
+    assert str(wide.run_dir) == "runs/maze2d-umaze-cpu-w128-seed0"
     assert str(deep.run_dir) == "runs/antmaze-medium-play-paper-d4-seed0"
+
+
+def test_the_kitchen_widens_the_cpu_presets_dit_unless_told_otherwise():
+    kitchen = resolve_config(TrainConfig(task="kitchen-mixed"))
+    narrow = resolve_config(TrainConfig(task="kitchen-mixed", width=64))
+    paper = resolve_config(TrainConfig(task="kitchen-mixed", preset="paper"))
+    assert (kitchen.width, kitchen.model.hidden) == (128, 128)  # saved as what ran
+    assert str(kitchen.run_dir) == "runs/kitchen-mixed-cpu-w128-seed0"
+    assert (narrow.model.hidden, str(narrow.run_dir)) == (64, "runs/kitchen-mixed-cpu-w64-seed0")
+    assert (paper.width, paper.model.hidden) == (None, 256)  # the paper preset's own
 
 
 def test_a_width_the_heads_do_not_divide_is_refused():
