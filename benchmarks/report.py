@@ -106,6 +106,11 @@ def default_width(task: str) -> int:
     return resolve_config(TrainConfig(task=task)).model.hidden
 
 
+def at_task_width(record: dict) -> bool:
+    """Whether the record's DiT is the task's default width (records without one: yes)."""
+    return record.get("width", default_width(record["task"])) == default_width(record["task"])
+
+
 def rank(record: dict) -> tuple:
     """Higher is the better headline: the reported episode seeds (0 on; the others are for
     choosing settings), the current rules, the task's steps and width, more seeds."""
@@ -114,7 +119,7 @@ def rank(record: dict) -> tuple:
         record.get("starts", "d4rl") == "d4rl",
         record.get("env", "d4rl") == "d4rl",
         record["train_steps"] == get_task(record["task"]).train_steps,
-        record.get("width", default_width(record["task"])) == default_width(record["task"]),
+        at_task_width(record),
         record["seeds"],
         record["date"],
     )
@@ -167,9 +172,7 @@ def command(record: dict, domain: str) -> str:
     trained_here = record["variant"] not in BASELINES and record.get("preset") == "cpu"
     if trained_here and record["train_steps"] != get_task(record["task"]).train_steps:
         line += f" --steps {record['train_steps']}"
-    if trained_here and record.get("width", default_width(record["task"])) != default_width(
-        record["task"]
-    ):
+    if trained_here and not at_task_width(record):
         line += f" --width {record['width']}"
     if first != "0":
         line += f" --episode-seed {first}"
