@@ -7,7 +7,9 @@ arrival-to-arrival episodes with the sparse critic target; `stp-position-weight-
 weighted 10 : 1 in the shortcut loss; `stp-position-weight-1`: the paper's plain MSE,
 AntMaze's cpu-preset default being 30 : 1; `stp-id256`: the inverse dynamics on 256
 tuples per step at lr 1e-3, AntMaze's and Kitchen's default; `stp-id64`: on the planner's 64 windows
-per step at its lr 3e-4, the other domains' default). A training variant joins a planner
+per step at its lr 3e-4, the other domains' default; `stp-return-weight-2`: each plan's
+shortcut loss weighted exp(2 (R - 1)) by its scaled return R, Diffusion Veteran's
+locomotion planner). A training variant joins a planner
 variant by name: `stp-id64-no-warm-start` is the `stp-id64` run played without warm
 start. Then each planner variant is evaluated on episode
 seeds --episode-seed .. + episodes - 1 (cached in the run's eval/ folder). The variants
@@ -94,6 +96,7 @@ VARIANTS: dict[str, PlannerConfig] = {
     "stp-position-weight-30": PlannerConfig(),
     "stp-id256": PlannerConfig(),
     "stp-id64": PlannerConfig(),
+    "stp-return-weight-2": PlannerConfig(),
 }
 # Variants trained with other settings: (run-name part, how their config differs).
 TRAININGS: dict[str, tuple[str, dict[str, Any]]] = {
@@ -108,6 +111,8 @@ TRAININGS: dict[str, tuple[str, dict[str, Any]]] = {
         "id64",
         {"run": {"id_batch_size": TrainConfig.batch_size, "id_lr": TrainConfig.lr}},
     ),
+    # each plan's loss weighted exp(2 (R - 1)), Diffusion Veteran's locomotion planner
+    "stp-return-weight-2": ("rw2", {"objective": {"return_weight": 2.0}}),
 }
 BASELINES = ("bc", "iql")  # d3rlpy baselines, trained on the same files (benchmarks/_d3rlpy.py)
 # Maze2D's reference policies (stp/evaluation/references.py): nothing to train.

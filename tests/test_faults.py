@@ -371,6 +371,7 @@ def test_ctrl_c_during_training_says_how_to_resume(tiny_data_dir: Path, tmp_path
         ("--seed", "-1", "--seed in [0, 2^32)"),
         ("--seed", str(2**70), "--seed in [0, 2^32)"),
         ("--data.num-transitions", "-5", "--data.num-transitions >= 1"),
+        ("--objective.return-weight", "-1", "--objective.return-weight finite and >= 0"),
     ],
 )
 def test_numeric_options_out_of_range_are_one_line(

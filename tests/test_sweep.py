@@ -122,6 +122,9 @@ def test_variants_that_train_differently_get_their_own_run(tmp_path: Path):
     h = sweeps.train_config("maze2d-umaze", 1, 100, tmp_path, "stp-id256")
     assert h.run_dir == tmp_path / "maze2d-umaze-id256-seed1"
     assert (h.id_batch_size, h.id_lr, plain.id_batch_size, plain.id_lr) == (256, 1e-3, None, None)
+    leaning = sweeps.train_config("hopper-medium", 1, 100, tmp_path, "stp-return-weight-2")
+    assert leaning.run_dir == tmp_path / "hopper-medium-rw2-seed1"
+    assert (leaning.objective.return_weight, plain.objective.return_weight) == (2.0, 0.0)
     # A planner-only variant plays the default run.
     assert sweeps.train_config("maze2d-umaze", 1, 100, tmp_path, "stp-k1") == plain
     wide = sweeps.train_config("maze2d-umaze", 1, 100, tmp_path, "stp-id256", width=128)

@@ -23,3 +23,7 @@ class ShortcutObjectiveConfig:
     # "relative" on each token's move from s_k, scaled to unit std per token
     # (stp/data/windows.py, PlanCoordinates), so near tokens are learnt as finely as far ones.
     plan_coordinates: Literal["absolute", "relative"] = "absolute"
+    # beta of a return-weighted loss: each plan's error is weighted exp(beta * (R - 1)), R
+    # its critic target in [-1, 1], so the model leans to the data's better plans (Diffusion
+    # Veteran's locomotion planner uses beta = 2). 0 is the paper's unweighted loss.
+    return_weight: float = 0.0

@@ -115,20 +115,35 @@ def state_weights(obs_dim: int, position_weight: float | None) -> torch.Tensor |
     return weights * (obs_dim / weights.sum())
 
 
+def plan_weights(returns: torch.Tensor, return_weight: float) -> torch.Tensor | None:
+    """Per-plan loss weights exp(beta * (R - 1)) in (0, 1], from returns (B,) in [-1, 1].
+
+    Not renormalised: the best plans keep the unweighted loss's scale and the others
+    shrink towards exp(-2 beta), as in Diffusion Veteran's weighted regression.
+    """
+    if return_weight == 0.0:
+        return None
+    return torch.exp(return_weight * (returns - 1.0))
+
+
 def shortcut_loss(
     prediction: torch.Tensor,
     targets: ShortcutTargets,
     lambda_sc: float,
     weights: torch.Tensor | None = None,
+    row_weights: torch.Tensor | None = None,
 ) -> tuple[torch.Tensor, dict[str, float]]:
     """L_FM + lambda_SC * L_SC over planned tokens 1..H-1; also the two terms for logging.
 
-    `weights` (obs_dim,), from `state_weights`, weighs each state dimension's error.
+    `weights` (obs_dim,), from `state_weights`, weighs each state dimension's error;
+    `row_weights` (B,), from `plan_weights`, each plan's.
     """
     squared = (prediction - targets.target)[:, 1:] ** 2
     if weights is not None:
         squared = squared * weights
     error = squared.mean(dim=(1, 2))  # (B,)
+    if row_weights is not None:
+        error = error * row_weights
     boot = targets.bootstrap
     fm = error[~boot].mean()
     sc = error[boot].mean() if boot.any() else error.new_zeros(())

@@ -103,6 +103,9 @@ class TrainConfig:
             "--objective.lambda-sc finite and >= 0": 0 <= self.objective.lambda_sc < math.inf,
             "--objective.position-weight finite and > 0": self.objective.position_weight is None
             or 0 < self.objective.position_weight < math.inf,
+            "--objective.return-weight finite and >= 0": 0
+            <= self.objective.return_weight
+            < math.inf,
         }
         for what, ok in checks.items():
             if not ok:

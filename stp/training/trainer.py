@@ -42,7 +42,7 @@ from stp.device import check_bf16
 from stp.models.networks import STPNetworks
 from stp.objectives.critic import critic_loss
 from stp.objectives.inverse_dynamics import inverse_dynamics_loss
-from stp.objectives.shortcut import shortcut_loss, shortcut_targets, state_weights
+from stp.objectives.shortcut import plan_weights, shortcut_loss, shortcut_targets, state_weights
 from stp.runs.checkpoint import (
     CheckpointError,
     check_compatible,
@@ -434,7 +434,11 @@ def train_step(state: TrainingState, batch: WindowBatch, config: TrainConfig) ->
     targets = shortcut_targets(plans, condition, teacher, objective, state.generator)
     prediction = replicas.shortcut_model(targets.x_t, targets.t, targets.d, condition)
     loss_shortcut, terms = shortcut_loss(
-        prediction, targets, objective.lambda_sc, state.state_weights
+        prediction,
+        targets,
+        objective.lambda_sc,
+        state.state_weights,
+        plan_weights(batch.returns, objective.return_weight),
     )
     loss_critic = critic_loss(replicas.critic, batch.windows, batch.returns)
     loss_id = inverse_dynamics_loss(

@@ -7,6 +7,7 @@ from torch import nn
 
 from stp.objectives.shortcut import (
     ShortcutObjectiveConfig,
+    plan_weights,
     sample_half_steps,
     shortcut_loss,
     shortcut_targets,
@@ -147,6 +148,31 @@ def test_position_weight_scales_the_xy_error_and_keeps_the_mean_weight():
     loss_x = shortcut_loss(off_x, out, 1.0, weights)[0]
     loss_z = shortcut_loss(off_z, out, 1.0, weights)[0]
     torch.testing.assert_close(loss_x, 4.0 * loss_z)
+
+
+def test_return_weight_leans_the_loss_to_high_return_plans():
+    returns = torch.linspace(-1.0, 1.0, B)
+    assert plan_weights(returns, 0.0) is None  # the paper's loss: every plan counts alike
+    weights = plan_weights(returns, 2.0)
+    assert weights is not None
+    torch.testing.assert_close(weights[-1], torch.tensor(1.0))  # the best plan: full weight
+    torch.testing.assert_close(weights[0], torch.exp(torch.tensor(-4.0)))
+    x_1, state = make_batch()
+    config = ShortcutObjectiveConfig(lambda_sc=1.0, bootstrap_fraction=0.25)
+    out = shortcut_targets(x_1, state, toy_fn, config, torch.Generator().manual_seed(1))
+    prediction = torch.randn(B, H, D, generator=torch.Generator().manual_seed(2))
+    loss = shortcut_loss(prediction, out, 0.5, row_weights=weights)[0]
+    error = ((prediction - out.target)[:, 1:] ** 2).mean(dim=(1, 2)) * weights
+    expected = error[~out.bootstrap].mean() + 0.5 * error[out.bootstrap].mean()
+    torch.testing.assert_close(loss, expected)
+    # The same error costs less on a low-return plan than on a high-return one.
+    low, high = out.target.clone(), out.target.clone()
+    low[B // 2 - 1, 1:] += 1.0  # a flow-matching row of return below 0
+    high[B - 1, 1:] += 1.0
+    assert (
+        shortcut_loss(low, out, 0.5, row_weights=weights)[0]
+        < (shortcut_loss(high, out, 0.5, row_weights=weights)[0])
+    )
 
 
 # --- one-step generation on a toy 2-D distribution --------------------------------------

@@ -285,14 +285,17 @@ def test_fused_adamw_step_matches_the_plain_one(tiny_config: TrainConfig):
     )  # the steps moved the weights
 
 
-def test_position_weight_trains_a_different_planner_and_is_saved(tiny_config: TrainConfig):
+@pytest.mark.parametrize(("weight", "value"), [("position_weight", 4.0), ("return_weight", 2.0)])
+def test_a_loss_weight_trains_a_different_planner_and_is_saved(
+    weight: str, value: float, tiny_config: TrainConfig
+):
     plain = load_run(train(tiny_config, progress=False))
-    objective = dataclasses.replace(tiny_config.objective, position_weight=4.0)
+    objective = dataclasses.replace(tiny_config.objective, **{weight: value})
     weighted_config = dataclasses.replace(
         tiny_config, objective=objective, run_dir=tiny_config.run_dir.parent / "weighted"
     )
     weighted_dir = train(weighted_config, progress=False)
-    assert read_config(weighted_dir).objective.position_weight == 4.0
+    assert getattr(read_config(weighted_dir).objective, weight) == value
     weighted = load_run(weighted_dir)
     # Same seed and batches: only the loss weights differ, so the planners differ and the
     # critic and inverse dynamics (separate losses) do not.
