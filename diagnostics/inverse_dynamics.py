@@ -10,6 +10,12 @@ own actions (what the simulator's chaos allows), and with `--behaviour` the SAC 
 collected the data, walking towards the same subgoals' x, y. Also the models' open-loop
 mean squared error on training tuples (the data's action noise is N(0, 0.2^2)).
 
+Locomotion: starts the robot in `--starts` data states (x set to 0: the observation
+leaves it out and no reward depends on it) and, for `--follow` steps or until it falls,
+acts with a_t = h(s_t, s_{k0+t+M}), the data's own next states. Reports the reward per
+step each way of acting earns beside the data's on the same steps, the share of starts
+that fall, and how far (in the run's normalised units) the last state is from the data's.
+
 Kitchen: plays the first `--starts` episodes of the data from the environment's reset
 (where D4RL's and the generated episodes begin) under D4RL's protocol, acting with
 a_t = h(s_t, s_{t+M}), s_{t+M} the episode's own state M steps on, and reports the
@@ -80,6 +86,48 @@ def follow_data(
             errors[name].append(float(np.linalg.norm(obs[:2] - data[k0 + follow, :2])))
     env.close()
     return {name: float(np.mean(e)) for name, e in errors.items()}
+
+
+def follow_locomotion_data(
+    policies: dict[str, Policy],
+    episodes: Episodes,
+    starts: np.ndarray,
+    stride: int,
+    follow: int,
+    task: TaskSpec,
+    std: np.ndarray,
+) -> dict[str, dict[str, float]]:
+    """Per policy: reward per step, share of starts that fell, and the normalised distance
+    of the last state from the data's, over `follow` steps from each data state."""
+    env = task.make_env()
+    low, high = env.action_space.low, env.action_space.high
+    nq = env.unwrapped.model.nq  # qpos without x is the observation's first nq - 1 dims
+    data = episodes.observations.astype(np.float64)
+    measured = {name: {"reward": [], "fell": [], "error": []} for name in policies}
+    for i, k0 in enumerate(starts):
+        for name, policy in policies.items():
+            env.reset(seed=int(i))
+            obs = data[k0]
+            env.unwrapped.set_state(np.concatenate([[0.0], obs[: nq - 1]]), obs[nq - 1 :])
+            total, fell, t = 0.0, False, 0
+            for t in range(follow):
+                action = policy(obs, data[k0 + t + stride], int(k0 + t))
+                obs, reward, fell, *_ = env.step(np.clip(action, low, high))
+                total += float(reward)
+                if fell:
+                    break
+            measured[name]["reward"].append(total / (t + 1))
+            measured[name]["fell"].append(float(fell))
+            measured[name]["error"].append(float(np.abs((obs - data[k0 + t + 1]) / std).mean()))
+    env.close()
+    return {
+        name: {
+            "reward_per_step": float(np.mean(m["reward"])),
+            "fell": float(np.mean(m["fell"])),
+            "state_error": float(np.mean(m["error"])),
+        }
+        for name, m in measured.items()
+    }
 
 
 def follow_kitchen_episodes(
@@ -225,7 +273,9 @@ def main() -> None:
         "--starts", type=int, default=30, help="data states (Kitchen: episodes) to start from"
     )
     parser.add_argument("--follow", type=int, default=50, help="steps to follow the data")
-    parser.add_argument("--min-move", type=float, default=1.0, help="x, y the data covers")
+    parser.add_argument(
+        "--min-move", type=float, default=1.0, help="x, y the data covers (AntMaze)"
+    )
     parser.add_argument("--seed", type=int, default=0)
     parser.add_argument("--behaviour", action="store_true", help="add the collecting SAC ant")
     parser.add_argument("--ant-seed", type=int, default=0, help="the SAC ant's training seed")
@@ -244,8 +294,8 @@ def main() -> None:
     args.hidden = args.hidden or config.model.id_hidden
     args.layers = args.layers or config.model.id_layers
     task = run.task
-    if task.domain not in ("antmaze", "kitchen"):
-        raise SystemExit(f"{task.name}: give an AntMaze or Kitchen run")
+    if task.domain not in ("antmaze", "kitchen", "locomotion"):
+        raise SystemExit(f"{task.name}: give an AntMaze, Kitchen or locomotion run")
     if args.behaviour and task.domain != "antmaze":
         raise SystemExit("--behaviour is the collecting SAC ant: AntMaze only")
     if args.save_into is not None and not args.train_steps:
@@ -286,6 +336,18 @@ def main() -> None:
         report["subgoal_reach"] = {
             n: {k: f[k] for k in ("reach_error", "executed_move")} for n, f in followed.items()
         }
+    elif task.domain == "locomotion":
+        starts = moving_starts(episodes, args.follow, run.stride, 0.0, args.starts, args.seed)
+        std = run.normalizer.std.astype(np.float64)
+        followed = follow_locomotion_data(
+            policies, episodes, starts, run.stride, args.follow, task, std
+        )
+        segments = starts[:, None] + np.arange(args.follow)
+        report.update(
+            follow=args.follow,
+            data_reward_per_step=float(episodes.rewards[segments].mean()),
+            followed=followed,
+        )
     else:
         starts = moving_starts(
             episodes, args.follow, run.stride, args.min_move, args.starts, args.seed

@@ -114,6 +114,34 @@ def test_locomotion_train_then_evaluate(tiny_hopper, tiny_config: TrainConfig):
     assert np.isclose(summary.score_mean, (100 * (returns + 20.272305) / 3254.572305).mean())
 
 
+def test_the_inverse_dynamics_diagnostic_follows_a_locomotion_runs_data(
+    tiny_hopper, tiny_config: TrainConfig, monkeypatch, capsys
+):
+    """From data states, replaying the data's actions earns the data's rewards and ends
+    on its states (the simulator restarts exactly where the data was)."""
+    config = dataclasses.replace(
+        tiny_config,
+        task="hopper-medium",
+        horizon=None,
+        stride=None,
+        data=DataConfig(num_transitions=tiny_hopper.medium_steps, data_dir=tiny_hopper.root),
+    )
+    run_dir = train(config, progress=False)
+    args = ["--starts", "3", "--follow", "4"]
+    monkeypatch.setattr("sys.argv", ["inverse_dynamics", str(run_dir), *args])
+    runpy.run_path(str(REPO / "diagnostics" / "inverse_dynamics.py"), run_name="__main__")
+    printed = capsys.readouterr().out
+    report = json.loads(printed[printed.index("{") :])
+    followed = report["followed"]
+    run_h = f"run's inverse dynamics (step {config.steps})"
+    assert set(followed) == {"zero actions", "data's own actions", run_h}
+    replay = followed["data's own actions"]
+    assert replay["fell"] == 0.0 and replay["state_error"] < 0.01  # float32 data: not 0
+    assert replay["state_error"] < 0.1 * followed["zero actions"]["state_error"]
+    assert np.isclose(replay["reward_per_step"], report["data_reward_per_step"], atol=1e-3)
+    assert all(0.0 <= f["fell"] <= 1.0 and f["state_error"] >= 0.0 for f in followed.values())
+
+
 def test_antmaze_train_then_evaluate(tmp_path, tiny_config: TrainConfig, monkeypatch, capsys):
     """antmaze-medium-diverse end to end on a tiny generated file: D4RL's 0 / 1 score;
     then the diagnostics take the run apart."""
