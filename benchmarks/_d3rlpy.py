@@ -1,4 +1,4 @@
-"""d3rlpy's BC and IQL as baselines: trained in .venv-d3rlpy, rolled out by our loop.
+"""d3rlpy's BC, IQL and TD3+BC as baselines: trained in .venv-d3rlpy, rolled out by our loop.
 
 d3rlpy pins gymnasium 1.0.0, which gymnasium-robotics refuses, so training runs in its
 own venv (`bash benchmarks/setup_d3rlpy.sh`) by `d3rlpy_train.py`, which exports a
@@ -22,7 +22,7 @@ from stp.evaluation.scores import ScoreSummary, summarize
 from stp.tasks import get_task
 
 D3RLPY_PYTHON = Path(".venv-d3rlpy/bin/python")
-ALGOS = ("bc", "iql")
+ALGOS = ("bc", "iql", "td3bc")
 
 
 @dataclass

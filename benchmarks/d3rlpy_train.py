@@ -1,10 +1,13 @@
-"""Train d3rlpy's BC or IQL on a D4RL-layout HDF5 file and export a TorchScript policy.
+"""Train d3rlpy's BC, IQL or TD3+BC on a D4RL-layout HDF5 file and export a TorchScript
+policy.
 
 Runs in .venv-d3rlpy (benchmarks/setup_d3rlpy.sh), not in the project's venv. BC takes
 d3rlpy's defaults; IQL takes its paper's settings for the file's `--domain` (batch 256,
 lr 3e-4; locomotion and Maze2D: expectile 0.7, temperature 3; AntMaze: reward - 1,
 expectile 0.9, temperature 10; Kitchen and Adroit: expectile 0.7, temperature 0.5,
-dropout 0.1 in the actor). Both standardise observations.
+dropout 0.1 in the actor); TD3+BC d3rlpy's defaults, which are its paper's (alpha 2.5,
+batch 256, lr 3e-4, policy noise 0.2 clipped at 0.5, actor every 2nd step). All three
+standardise observations.
 """
 
 from __future__ import annotations
@@ -31,7 +34,7 @@ IQL_SETTINGS: dict[str, tuple[float, float, float | None]] = {
 def main() -> None:
     parser = argparse.ArgumentParser(description=__doc__)
     parser.add_argument("--data", type=Path, required=True, help="D4RL-layout .hdf5 file")
-    parser.add_argument("--algo", choices=["bc", "iql"], required=True)
+    parser.add_argument("--algo", choices=["bc", "iql", "td3bc"], required=True)
     parser.add_argument("--steps", type=int, default=20_000)
     parser.add_argument("--seed", type=int, default=0)
     parser.add_argument("--out", type=Path, required=True, help="output directory")
@@ -68,6 +71,8 @@ def main() -> None:
             weight_temp=weight_temp,
             actor_encoder_factory=d3rlpy.models.VectorEncoderFactory(dropout_rate=actor_dropout),
         )
+    elif args.algo == "td3bc":
+        config = d3rlpy.algos.TD3PlusBCConfig(observation_scaler=scaler)
     else:
         config = d3rlpy.algos.BCConfig(observation_scaler=scaler, batch_size=256)
     algo = config.create(device="cpu:0")

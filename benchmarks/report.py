@@ -38,7 +38,8 @@ TITLES = {
     "locomotion": "Locomotion",
     "kitchen": "Kitchen",
 }
-BASELINES = ("bc", "iql")
+BASELINE_NAMES = {"bc": "BC", "iql": "IQL", "td3bc": "TD3+BC"}  # d3rlpy's, as tables say them
+BASELINES = tuple(BASELINE_NAMES)
 PROTOCOLS = {
     "maze2d": (
         "PointMaze with D4RL maze2d's fixed goal, 0.5 goal radius, episode lengths 300 / 600 "
@@ -158,7 +159,7 @@ def baseline_text(base: dict | None, ours: dict) -> str:
     """The baseline's name and score, with its conditions where they are not ours."""
     if base is None:
         return "-"
-    text = f"{base['variant'].upper()} {score(base)}"
+    text = f"{BASELINE_NAMES[base['variant']]} {score(base)}"
     return text if condition(base) == condition(ours) else f"{text} ({condition(base)})"
 
 

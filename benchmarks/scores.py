@@ -1,8 +1,8 @@
-"""Headline scores over training seeds: STP (the task's defaults) against d3rlpy BC and IQL.
+"""Headline scores over training seeds: STP (the task's defaults) against d3rlpy's baselines.
 
 For every task and training seed: STP is trained with the task's settings and scored
-with its default planner; with --baselines, BC and IQL are trained by d3rlpy on the same
-file with the same seed and rolled out by the same loop. A method's score is the mean
+with its default planner; with --baselines, BC, IQL and TD3+BC are trained by d3rlpy on
+the same file with the same seed and rolled out by the same loop. A method's score is the mean
 over seeds of each seed's mean normalised episode score, +- the standard error over
 seeds (n/a for one seed). The data are the generated seed-0 files for every training
 seed, as D4RL gives one file per task. Runs are kept under --root and reused.
@@ -48,14 +48,14 @@ def main() -> None:
         "--steps", type=int, default=None, help="STP training steps (default: the task's)"
     )
     parser.add_argument("--episodes", type=int, default=20, help="evaluation episodes per seed")
-    parser.add_argument("--baselines", action="store_true", help="add d3rlpy BC and IQL")
+    parser.add_argument("--baselines", action="store_true", help="add d3rlpy BC, IQL and TD3+BC")
     parser.add_argument("--baseline-steps", type=int, default=20_000)
     parser.add_argument(
         "--baseline-seeds",
         nargs="+",
         type=int,
         default=None,
-        help="training seeds of BC and IQL (default: --seeds); they cost more than STP here",
+        help="training seeds of the baselines (default: --seeds); they cost more than STP here",
     )
     parser.add_argument("--root", type=Path, default=Path("runs/bench"))
     parser.add_argument("--name", default="scores", help="output file name under out/")

@@ -13,8 +13,8 @@ locomotion planner). A training variant joins a planner
 variant by name: `stp-id64-no-warm-start` is the `stp-id64` run played without warm
 start. Then each planner variant is evaluated on episode
 seeds --episode-seed .. + episodes - 1 (cached in the run's eval/ folder). The variants
-`bc` and `iql` are d3rlpy's BC and IQL (IQL with its paper's settings per domain, see
-benchmarks/d3rlpy_train.py), each trained for --baseline-steps on the same file with
+`bc`, `iql` and `td3bc` are d3rlpy's BC, IQL and TD3+BC (IQL with its paper's settings per
+domain, see benchmarks/d3rlpy_train.py), each trained for --baseline-steps on the same file with
 the same training seed and rolled out on the same episode seeds by the same loop (needs `bash
 benchmarks/setup_d3rlpy.sh`). The variants `expert` and `random` are the reference
 policies (Maze2D's waypoint expert, the Kitchen's scripted controllers doing the four
@@ -57,7 +57,7 @@ from typing import Any
 
 import numpy as np
 from _common import OUT, over_seeds, table
-from _d3rlpy import baseline_dir, evaluate_baseline
+from _d3rlpy import ALGOS, baseline_dir, evaluate_baseline
 from _jobs import LocalJobs, Needs, RayJobs
 from _stp_runs import evaluated, train_or_reuse
 
@@ -114,7 +114,7 @@ TRAININGS: dict[str, tuple[str, dict[str, Any]]] = {
     # each plan's loss weighted exp(2 (R - 1)), Diffusion Veteran's locomotion planner
     "stp-return-weight-2": ("rw2", {"objective": {"return_weight": 2.0}}),
 }
-BASELINES = ("bc", "iql")  # d3rlpy baselines, trained on the same files (benchmarks/_d3rlpy.py)
+BASELINES = ALGOS  # d3rlpy baselines, trained on the same files (benchmarks/_d3rlpy.py)
 # Maze2D's reference policies (stp/evaluation/references.py): nothing to train.
 REFERENCES = ("expert", "random")
 
@@ -426,7 +426,7 @@ def main() -> None:
         "variant joined to a planner one (stp-id64-no-warm-start)",
     )
     parser.add_argument(
-        "--baseline-steps", type=int, default=20_000, help="gradient steps of bc and iql"
+        "--baseline-steps", type=int, default=20_000, help="gradient steps of bc, iql and td3bc"
     )
     parser.add_argument("--steps", type=int, default=None, help="training steps (task default)")
     parser.add_argument(

@@ -4,8 +4,8 @@ Trains two runs on the same generated data with the same seed, network and steps
 STP (lambda_SC = 1) and the same network trained by flow matching only (lambda_SC = 0).
 Then evaluates, under the same protocol and episode seeds: STP with K = 1, 2, 3; STP
 without warm start; STP without the feasibility penalty (mazes only); flow matching with
-K = 1, 3 and 20 (the many-step, Diffuser-style baseline); with --baselines d3rlpy's BC and IQL
-trained on the same file (in .venv-d3rlpy, see setup_d3rlpy.sh) and rolled out by the
+K = 1, 3 and 20 (the many-step, Diffuser-style baseline); with --baselines d3rlpy's BC,
+IQL and TD3+BC trained on the same file (in .venv-d3rlpy, see setup_d3rlpy.sh) and rolled out by the
 same loop. Runs are kept under runs/bench/ and are resumed, not retrained, when the
 script is run again.
 
@@ -87,7 +87,7 @@ def main() -> None:
         default=None,
         help="episodes for the K=20 row (default: --episodes); it is slow",
     )
-    parser.add_argument("--baselines", action="store_true", help="add d3rlpy BC and IQL")
+    parser.add_argument("--baselines", action="store_true", help="add d3rlpy BC, IQL and TD3+BC")
     parser.add_argument("--baseline-steps", type=int, default=20_000)
     parser.add_argument("--only-baselines", action="store_true")
     args = parser.parse_args()

@@ -70,7 +70,7 @@ def test_a_tiny_sweep_on_ray_gives_the_records_of_a_local_one(
     assert all((r["width"], r["depth"]) == sizes for r in on_ray)  # the runs' own DiT
 
 
-@pytest.mark.parametrize("algo", ["bc", "iql"])
+@pytest.mark.parametrize("algo", ["bc", "iql", "td3bc"])
 def test_a_baseline_variant_gives_records_beside_stp_s_from_its_cached_evaluations(
     algo: str, tiny_config: TrainConfig, tmp_path: Path, monkeypatch: pytest.MonkeyPatch
 ):
