@@ -92,8 +92,9 @@ def test_cli_train_and_evaluate(tiny_config: TrainConfig, capsys):
     assert "K1-C2-nowarm-nofea" in out and "maze2d-umaze" in out
 
 
-def test_locomotion_train_then_evaluate(tiny_hopper, tiny_config: TrainConfig):
-    """hopper-medium end to end: H = 4, M = 1 from the registry, no feasibility term."""
+def test_locomotion_train_then_evaluate(tiny_hopper, tiny_config: TrainConfig, monkeypatch, capsys):
+    """hopper-medium end to end: H = 4, M = 1 from the registry, no feasibility term; then
+    the inverse dynamics diagnostic follows the data."""
     config = dataclasses.replace(
         tiny_config,
         task="hopper-medium",
@@ -113,20 +114,9 @@ def test_locomotion_train_then_evaluate(tiny_hopper, tiny_config: TrainConfig):
     returns = np.array(json.loads(out.read_text())["returns"])
     assert np.isclose(summary.score_mean, (100 * (returns + 20.272305) / 3254.572305).mean())
 
-
-def test_the_inverse_dynamics_diagnostic_follows_a_locomotion_runs_data(
-    tiny_hopper, tiny_config: TrainConfig, monkeypatch, capsys
-):
-    """From data states, replaying the data's actions earns the data's rewards and ends
-    on its states (the simulator restarts exactly where the data was)."""
-    config = dataclasses.replace(
-        tiny_config,
-        task="hopper-medium",
-        horizon=None,
-        stride=None,
-        data=DataConfig(num_transitions=tiny_hopper.medium_steps, data_dir=tiny_hopper.root),
-    )
-    run_dir = train(config, progress=False)
+    # diagnostics/inverse_dynamics.py from data states: replaying the data's actions earns
+    # the data's rewards and ends on its states (the simulator restarts where the data was).
+    capsys.readouterr()
     args = ["--starts", "3", "--follow", "4"]
     monkeypatch.setattr("sys.argv", ["inverse_dynamics", str(run_dir), *args])
     runpy.run_path(str(REPO / "diagnostics" / "inverse_dynamics.py"), run_name="__main__")
