@@ -29,7 +29,6 @@ D4RL_MAZE2D_STEPS = {"umaze": 1_000_000, "medium": 2_000_000, "large": 4_000_000
 D4RL_MEDIUM_STEPS = 1_000_000  # D4RL's locomotion "medium" datasets
 D4RL_ANTMAZE_STEPS = 1_000_000  # every D4RL antmaze-v2 dataset
 D4RL_KITCHEN_STEPS = 137_000  # about the size of D4RL's kitchen-mixed and kitchen-partial
-COLLECTORS = ("waypoints", "sac", "ant-waypoints", "kitchen-scripts")
 
 
 def is_replay_task(task: TaskSpec) -> bool:
@@ -37,7 +36,10 @@ def is_replay_task(task: TaskSpec) -> bool:
 
 
 def default_num_transitions(task: TaskSpec) -> int | None:
-    """D4RL's size for `task`'s data; None where the size is not chosen (a replay buffer)."""
+    """D4RL's size for `task`'s data; None where the size is not chosen (a replay buffer).
+
+    The one list of the collectors: a task without one is refused here.
+    """
     if task.collector == "waypoints" and task.maze is not None:
         return D4RL_MAZE2D_STEPS[task.maze]
     if task.collector == "sac":
@@ -46,7 +48,10 @@ def default_num_transitions(task: TaskSpec) -> int | None:
         return D4RL_ANTMAZE_STEPS
     if task.collector == "kitchen-scripts":
         return D4RL_KITCHEN_STEPS
-    raise DatasetError(f"{task.name}: stp cannot generate its data; {read_instead(task)}")
+    raise DatasetError(
+        f"{task.name}: stp generates the maze2d, antmaze, locomotion and kitchen tasks' data "
+        f"only; {read_instead(task)}"
+    )
 
 
 def generate_if_missing(
@@ -116,12 +121,7 @@ def generate_dataset(
             f"{task.name} trains on its own Minari dataset, so there is nothing to "
             f"generate; run `stp train {task.name}`"
         )
-    if task.collector not in COLLECTORS or (task.collector == "waypoints" and task.maze is None):
-        raise DatasetError(
-            f"{task.name}: `stp data generate` supports the maze2d, antmaze, locomotion and "
-            "kitchen tasks only; "
-            "for other tasks pass a D4RL .hdf5 with --data.path or use --data.source minari"
-        )
+    default_num_transitions(task)  # refuses a task that stp cannot generate
     if is_replay_task(task) and num_transitions is not None:
         raise DatasetError(
             f"{task.name}: its size is set by the behaviour policy's training run "
