@@ -15,6 +15,10 @@ leaves it out and no reward depends on it) and, for `--follow` steps or until it
 acts with a_t = h(s_t, s_{k0+t+M}), the data's own next states. Reports the reward per
 step each way of acting earns beside the data's on the same steps, the share of starts
 that fall, and how far (in the run's normalised units) the last state is from the data's.
+With `--behaviour`, also whole episodes from the reset (`--episodes`, D4RL's score): the
+SAC policy that collected the data, and h steered to the state that policy's sampled
+action would reach from where the robot is (the simulator stepped ahead and put back),
+so h follows reachable subgoals and its own error is all that separates the two.
 
 Kitchen: plays the first `--starts` episodes of the data from the environment's reset
 (where D4RL's and the generated episodes begin) under D4RL's protocol, acting with
@@ -40,6 +44,7 @@ import shutil
 import time
 from collections.abc import Callable
 from pathlib import Path
+from typing import TYPE_CHECKING
 
 import numpy as np
 import torch
@@ -48,6 +53,7 @@ from torch import nn
 from stp.data.episodes import Episodes
 from stp.data.generate.ant_policy import ant_policy_path, load_ant_policy
 from stp.data.generate.antmaze import actions_towards
+from stp.data.generate.locomotion import behaviour_policy_path, load_behaviour_policy
 from stp.data.paths import resolve_data_dir
 from stp.envs.antmaze import make_antmaze_env
 from stp.envs.kitchen import FRANKA_ROBOT_POSITIONS
@@ -57,6 +63,9 @@ from stp.runs.checkpoint import load_checkpoint, save_checkpoint
 from stp.runs.run_dir import RunPaths, TrainedRun, load_run, read_config
 from stp.tasks import TaskSpec
 from stp.training.trainer import training_episodes, training_windows
+
+if TYPE_CHECKING:
+    from stable_baselines3 import SAC
 
 # (raw state (D,), raw subgoal (D,), data index of the step) -> action
 Policy = Callable[[np.ndarray, np.ndarray, int], np.ndarray]
@@ -128,6 +137,37 @@ def follow_locomotion_data(
         }
         for name, m in measured.items()
     }
+
+
+def behaviour_subgoal_scores(
+    model: nn.Module, run: TrainedRun, behaviour: SAC, task: TaskSpec, episodes: int
+) -> dict[str, float]:
+    """D4RL score over `episodes` whole episodes of the behaviour policy, and of h given
+    the state the behaviour's action reaches next (see the module's docstring)."""
+    env = task.make_env()
+    inner = env.unwrapped
+    low, high = env.action_space.low, env.action_space.high
+    h = model_policy(model, run, "state")
+    scores: dict[str, list[float]] = {"behaviour policy": [], "h to the behaviour's next state": []}
+    for name, returns in scores.items():
+        for i in range(episodes):
+            obs, _ = env.reset(seed=i)
+            total = 0.0
+            for _ in range(task.episode_length):
+                action, _ = behaviour.predict(obs, deterministic=False)
+                if name != "behaviour policy":
+                    qpos, qvel = inner.data.qpos.copy(), inner.data.qvel.copy()
+                    # the bare env: the TimeLimit wrapper must not count the look-ahead
+                    subgoal, *_ = inner.step(np.clip(action, low, high))
+                    inner.set_state(qpos, qvel)
+                    action = h(np.asarray(obs, np.float64), np.asarray(subgoal, np.float64), 0)
+                obs, reward, terminated, truncated, _ = env.step(np.clip(action, low, high))
+                total += float(reward)
+                if terminated or truncated:
+                    break
+            returns.append(task.normalize_score(total))
+    env.close()
+    return {name: float(np.mean(r)) for name, r in scores.items()}
 
 
 def follow_kitchen_episodes(
@@ -277,8 +317,15 @@ def main() -> None:
         "--min-move", type=float, default=1.0, help="x, y the data covers (AntMaze)"
     )
     parser.add_argument("--seed", type=int, default=0)
-    parser.add_argument("--behaviour", action="store_true", help="add the collecting SAC ant")
-    parser.add_argument("--ant-seed", type=int, default=0, help="the SAC ant's training seed")
+    parser.add_argument(
+        "--behaviour", action="store_true", help="add the SAC policy that collected the data"
+    )
+    parser.add_argument(
+        "--episodes", type=int, default=5, help="locomotion --behaviour: whole episodes"
+    )
+    parser.add_argument(
+        "--ant-seed", type=int, default=0, help="the SAC ant's (locomotion: policy's) seed"
+    )
     parser.add_argument("--train-steps", type=int, default=0)
     parser.add_argument("--batch-size", type=int, default=256)
     parser.add_argument("--lr", type=float, default=1e-3)
@@ -296,8 +343,8 @@ def main() -> None:
     task = run.task
     if task.domain not in ("antmaze", "kitchen", "locomotion"):
         raise SystemExit(f"{task.name}: give an AntMaze, Kitchen or locomotion run")
-    if args.behaviour and task.domain != "antmaze":
-        raise SystemExit("--behaviour is the collecting SAC ant: AntMaze only")
+    if args.behaviour and task.domain == "kitchen":
+        raise SystemExit("--behaviour is the collecting SAC policy: AntMaze and locomotion")
     if args.save_into is not None and not args.train_steps:
         raise SystemExit("--save-into writes a freshly trained model: give --train-steps too")
     if args.save_into is not None and RunPaths(args.save_into).checkpoints():
@@ -325,7 +372,7 @@ def main() -> None:
         "zero actions": lambda s, g, k: np.zeros(actions.shape[1]),
         "data's own actions": lambda s, g, k: actions[k],
     }
-    if args.behaviour:
+    if args.behaviour and task.domain == "antmaze":
         policies["behaviour ant"] = behaviour_policy(args.ant_seed)
     policies.update({name: model_policy(m, run, target) for name, (m, target) in models.items()})
     began = time.perf_counter()
@@ -348,6 +395,15 @@ def main() -> None:
             data_reward_per_step=float(episodes.rewards[segments].mean()),
             followed=followed,
         )
+        if args.behaviour:
+            sac = load_behaviour_policy(
+                behaviour_policy_path(task, args.ant_seed, resolve_data_dir(None))
+            )
+            report["behaviour_subgoals"] = {
+                name: behaviour_subgoal_scores(m, run, sac, task, args.episodes)
+                for name, (m, target) in models.items()
+                if target == "state"
+            }
     else:
         starts = moving_starts(
             episodes, args.follow, run.stride, args.min_move, args.starts, args.seed

@@ -117,7 +117,8 @@ def test_locomotion_train_then_evaluate(tiny_hopper, tiny_config: TrainConfig, m
     # diagnostics/inverse_dynamics.py from data states: replaying the data's actions earns
     # the data's rewards and ends on its states (the simulator restarts where the data was).
     capsys.readouterr()
-    args = ["--starts", "3", "--follow", "4"]
+    monkeypatch.setenv("STP_DATA_DIR", str(tiny_hopper.root))  # where the SAC policy is
+    args = ["--starts", "3", "--follow", "4", "--behaviour", "--episodes", "1"]
     monkeypatch.setattr("sys.argv", ["inverse_dynamics", str(run_dir), *args])
     runpy.run_path(str(REPO / "diagnostics" / "inverse_dynamics.py"), run_name="__main__")
     printed = capsys.readouterr().out
@@ -130,6 +131,10 @@ def test_locomotion_train_then_evaluate(tiny_hopper, tiny_config: TrainConfig, m
     assert replay["state_error"] < 0.1 * followed["zero actions"]["state_error"]
     assert np.isclose(replay["reward_per_step"], report["data_reward_per_step"], atol=1e-3)
     assert all(0.0 <= f["fell"] <= 1.0 and f["state_error"] >= 0.0 for f in followed.values())
+    # --behaviour: whole episodes of the SAC policy, and of h steered to its next states
+    (scores,) = report["behaviour_subgoals"].values()
+    assert set(scores) == {"behaviour policy", "h to the behaviour's next state"}
+    assert all(np.isfinite(v) for v in scores.values())
 
 
 def test_antmaze_train_then_evaluate(tmp_path, tiny_config: TrainConfig, monkeypatch, capsys):
