@@ -152,9 +152,9 @@ def test_nan_loss_stops_training_and_keeps_the_last_good_checkpoint(
     real_loss = trainer.shortcut_loss
     calls = {"n": 0}
 
-    def poisoned(prediction, targets, lambda_sc, weights=None):
+    def poisoned(prediction, targets, lambda_sc, *weights):
         calls["n"] += 1
-        loss, terms = real_loss(prediction, targets, lambda_sc, weights)
+        loss, terms = real_loss(prediction, targets, lambda_sc, *weights)
         return (loss * float("nan") if calls["n"] == 15 else loss), terms
 
     monkeypatch.setattr(trainer, "shortcut_loss", poisoned)
