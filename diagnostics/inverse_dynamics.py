@@ -46,6 +46,7 @@ from collections.abc import Callable
 from pathlib import Path
 from typing import TYPE_CHECKING
 
+import gymnasium as gym
 import numpy as np
 import torch
 from torch import nn
@@ -139,35 +140,42 @@ def follow_locomotion_data(
     }
 
 
-def behaviour_subgoal_scores(
-    model: nn.Module, run: TrainedRun, behaviour: SAC, task: TaskSpec, episodes: int
-) -> dict[str, float]:
-    """D4RL score over `episodes` whole episodes of the behaviour policy, and of h given
-    the state the behaviour's action reaches next (see the module's docstring)."""
+def mean_episode_score(
+    task: TaskSpec, episodes: int, act: Callable[[gym.Env, np.ndarray], np.ndarray]
+) -> float:
+    """D4RL score of `act(env, obs) -> action` over whole episodes from resets 0.. ."""
     env = task.make_env()
-    inner = env.unwrapped
     low, high = env.action_space.low, env.action_space.high
-    h = model_policy(model, run, "state")
-    scores: dict[str, list[float]] = {"behaviour policy": [], "h to the behaviour's next state": []}
-    for name, returns in scores.items():
-        for i in range(episodes):
-            obs, _ = env.reset(seed=i)
-            total = 0.0
-            for _ in range(task.episode_length):
-                action, _ = behaviour.predict(obs, deterministic=False)
-                if name != "behaviour policy":
-                    qpos, qvel = inner.data.qpos.copy(), inner.data.qvel.copy()
-                    # the bare env: the TimeLimit wrapper must not count the look-ahead
-                    subgoal, *_ = inner.step(np.clip(action, low, high))
-                    inner.set_state(qpos, qvel)
-                    action = h(np.asarray(obs, np.float64), np.asarray(subgoal, np.float64), 0)
-                obs, reward, terminated, truncated, _ = env.step(np.clip(action, low, high))
-                total += float(reward)
-                if terminated or truncated:
-                    break
-            returns.append(task.normalize_score(total))
+    scores = []
+    for i in range(episodes):
+        obs, _ = env.reset(seed=i)
+        total = 0.0
+        for _ in range(task.episode_length):
+            obs, reward, terminated, truncated, _ = env.step(np.clip(act(env, obs), low, high))
+            total += float(reward)
+            if terminated or truncated:
+                break
+        scores.append(task.normalize_score(total))
     env.close()
-    return {name: float(np.mean(r)) for name, r in scores.items()}
+    return float(np.mean(scores))
+
+
+def h_to_behaviour_subgoals(
+    model: nn.Module, run: TrainedRun, behaviour: SAC
+) -> Callable[[gym.Env, np.ndarray], np.ndarray]:
+    """h steered to the state the behaviour's sampled action reaches next (see the
+    module's docstring)."""
+    h = model_policy(model, run, "state")
+
+    def act(env: gym.Env, obs: np.ndarray) -> np.ndarray:
+        inner = env.unwrapped  # the bare env: the TimeLimit must not count the look-ahead
+        action, _ = behaviour.predict(obs, deterministic=False)
+        qpos, qvel = inner.data.qpos.copy(), inner.data.qvel.copy()
+        subgoal, *_ = inner.step(np.clip(action, env.action_space.low, env.action_space.high))
+        inner.set_state(qpos, qvel)
+        return h(np.asarray(obs, np.float64), np.asarray(subgoal, np.float64), 0)
+
+    return act
 
 
 def follow_kitchen_episodes(
@@ -399,8 +407,16 @@ def main() -> None:
             sac = load_behaviour_policy(
                 behaviour_policy_path(task, args.ant_seed, resolve_data_dir(None))
             )
+            sampled = mean_episode_score(
+                task, args.episodes, lambda _, obs: sac.predict(obs, deterministic=False)[0]
+            )  # played once, beside every model
             report["behaviour_subgoals"] = {
-                name: behaviour_subgoal_scores(m, run, sac, task, args.episodes)
+                name: {
+                    "behaviour policy": sampled,
+                    "h to the behaviour's next state": mean_episode_score(
+                        task, args.episodes, h_to_behaviour_subgoals(m, run, sac)
+                    ),
+                }
                 for name, (m, target) in models.items()
                 if target == "state"
             }
