@@ -79,6 +79,8 @@ def results_path(task: str) -> Path:
 VARIANTS: dict[str, PlannerConfig] = {
     "stp": PlannerConfig(),
     "stp-no-warm-start": PlannerConfig(warm_start=False),
+    # the previous plan moved one environment step on before the warm start (exact at M = 1)
+    "stp-warm-start-shift": PlannerConfig(warm_start_shift=True),
     "stp-no-psi": PlannerConfig(feasibility=False),
     "stp-psi-any": PlannerConfig(feasibility_mode="any"),
     "stp-psi-count": PlannerConfig(feasibility_mode="count"),
