@@ -212,6 +212,8 @@ def note(record: dict) -> str:
     parts = [condition(record)] if condition(record) else []
     if record["seeds"] == 1:
         parts.append("one seed")
+    if "data_behaviour_score" in record:  # a generated locomotion file's own score
+        parts.append(f"the data's behaviour {record['data_behaviour_score']:.1f}")
     return ", ".join(parts)
 
 

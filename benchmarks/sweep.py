@@ -212,7 +212,7 @@ class Sweep:
     episodes: int
     episode_seed: int  # first episode seed
     root: Path | None  # run directories: <root>/<task>[-<name>]-seed<S>; runs/<domain>
-    baseline_steps: int = 20_000  # gradient steps of the d3rlpy baselines
+    baseline_steps: int = 200_000  # gradient steps of the d3rlpy baselines
     width: int | None = None  # DiT width of STP's runs (None: the task's)
 
 
@@ -302,10 +302,25 @@ def run_sweep(
                 )
                 for seed in sweep.seeds
             ]
+    files = {task: jobs.gather([h])[0] if h is not None else None for task, h in data.items()}
     rows = []
     for (task, variant), handles in evaluations.items():
-        rows += records(task, variant, jobs.gather(handles), sweep, first[task].environment)
+        rows += records(
+            task, variant, jobs.gather(handles), sweep, first[task].environment, files[task]
+        )
     return rows
+
+
+def behaviour_score(data_file: Path | None) -> float | None:
+    """The normalised mean episode score of a generated locomotion file's data, which STP
+    should beat on the medium files; None for other files."""
+    if data_file is None:
+        return None
+    import h5py
+
+    with h5py.File(data_file, "r") as f:
+        score = f.attrs.get("behaviour_score")
+    return None if score is None else round(float(score), 2)
 
 
 def reference_evaluated(task: str, policy: str, episodes: int, seed: int) -> dict:
@@ -338,10 +353,17 @@ def baseline_evaluated(
 
 
 def records(
-    task: str, variant: str, results: list[dict], sweep: Sweep, environment: str | None = None
+    task: str,
+    variant: str,
+    results: list[dict],
+    sweep: Sweep,
+    environment: str | None = None,
+    data_file: Path | None = None,
 ) -> list[dict]:
     """One record per protocol from the per-seed evaluation JSONs; AntMaze's carry the
-    environment they were evaluated in (`env`: "d4rl" or "gymnasium-robotics")."""
+    environment they were evaluated in (`env`: "d4rl" or "gymnasium-robotics"), and those on
+    a generated locomotion file its data's own score (`data_behaviour_score`)."""
+    behaviour = behaviour_score(data_file) if get_task(task).domain == "locomotion" else None
     out = []
     seconds = [r.get("train_seconds") for r in results]
     for protocol, key in (("d4rl", "score_mean"), ("sticky", "sticky_score_mean")):
@@ -383,6 +405,7 @@ def records(
                 # kitchen files here are made by scripted controllers, not D4RL's people
                 **({"data": "scripted"} if get_task(task).collector == "kitchen-scripts" else {}),
                 **({"starts": results[0]["starts"]} if "starts" in results[0] else {}),
+                **({"data_behaviour_score": behaviour} if behaviour is not None else {}),
             }
         )
     return out
@@ -428,7 +451,7 @@ def main() -> None:
         "variant joined to a planner one (stp-id64-no-warm-start)",
     )
     parser.add_argument(
-        "--baseline-steps", type=int, default=20_000, help="gradient steps of bc, iql and td3bc"
+        "--baseline-steps", type=int, default=200_000, help="gradient steps of bc, iql and td3bc"
     )
     parser.add_argument("--steps", type=int, default=None, help="training steps (task default)")
     parser.add_argument(

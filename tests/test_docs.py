@@ -165,3 +165,12 @@ def test_the_best_baseline_is_each_algorithms_fullest_record():
     pick = report.best_baseline([hint, iql, bc, elsewhere, tuning, ours], ours["task"], ours)
     assert pick is iql
     assert report.best_baseline([elsewhere], ours["task"], ours) is elsewhere  # none alike
+
+
+def test_a_locomotion_row_notes_its_data_s_behaviour_score():
+    sys.path.insert(0, str(REPO / "benchmarks"))
+    import report
+
+    hopper = a_record(task="hopper-medium", variant="stp", data_behaviour_score=68.914)
+    assert report.note(hopper) == "the data's behaviour 68.9"
+    assert report.note(a_record(task="maze2d-umaze", variant="stp")) == ""

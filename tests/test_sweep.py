@@ -179,6 +179,22 @@ def test_kitchen_reference_records_say_their_data_are_scripted(
     assert list(tmp_path.iterdir()) == []  # nothing trained, nothing generated
 
 
+def test_locomotion_records_carry_their_data_s_behaviour_score(tmp_path: Path):
+    import h5py
+
+    data = tmp_path / "hopper-medium.hdf5"
+    with h5py.File(data, "w") as f:
+        f.attrs["behaviour_score"] = 68.9137
+    result = {"score_mean": 80.0, "episodes": 2, "success_rate": None, "train_step": 100}
+    sweep = sweeps.Sweep(["hopper-medium"], [0], ["stp"], 100, 2, 0, tmp_path)
+    (hopper,) = sweeps.records("hopper-medium", "stp", [result], sweep, data_file=data)
+    assert hopper["data_behaviour_score"] == 68.91
+    (maze,) = sweeps.records("maze2d-umaze", "stp", [result], sweep, data_file=data)
+    assert "data_behaviour_score" not in maze  # a locomotion file's reference only
+    (user,) = sweeps.records("hopper-medium", "stp", [result], sweep, data_file=None)
+    assert "data_behaviour_score" not in user
+
+
 def test_a_training_variant_joins_a_planner_variant_by_name(tmp_path: Path):
     trained, planner = sweeps.split_variant("stp-id64-no-warm-start")
     assert trained == "stp-id64" and planner == sweeps.VARIANTS["stp-no-warm-start"]
