@@ -61,6 +61,9 @@ class TaskSpec:
     velocity_dims: tuple[int, ...] = ()  # observation dims zeroed where a plan rests (mazes)
     # Psi's rule when --feasibility-mode is not given (see PlannerConfig.feasibility_mode)
     feasibility_mode: FeasibilityMode = "any"
+    # --warm-start-shift when not given: move the previous plan one environment step on
+    # before the warm start (see PlannerConfig.warm_start_shift)
+    warm_start_shift: bool = False
     env_kwargs: dict = field(default_factory=dict)  # extra gym.make arguments
     # AntMaze only: "d4rl" (D4RL's ant and maze, where D4RL's files and ours were
     # recorded) or "gymnasium-robotics" (where Minari's were); a run records which.
@@ -276,6 +279,10 @@ def _locomotion_tasks() -> list[TaskSpec]:
                     # 24k steps, not 6k (docs/design.md, "Training length and the
                     # AntMaze position weight").
                     train_steps=24_000,
+                    # With M = 1 the unshifted warm start pulls each plan a step behind:
+                    # halfcheetah-medium 14.6 unshifted, 37.2 shifted (docs/design.md,
+                    # "Warm start").
+                    warm_start_shift=True,
                 )
             )
     return tasks

@@ -4,10 +4,10 @@ The task is read from the dataset itself: the environment from its recorded `env
 (its `eval_env_spec` when the creator gave one), the episode length from that spec, and
 the normalised score from its `ref_min_score` / `ref_max_score` when it has them (else
 scores are raw returns, and say so). Planning defaults are the paper's locomotion
-settings, for dense-reward control: H = 4, M = 1, K = 3, C = 30, gamma 0.99; change them
-with `--horizon`, `--stride`, `--discount` (training) and `--sampling-steps`,
-`--candidates` (evaluation). The episodes are used as they are: no maze path cutting,
-no wall penalty.
+settings, for dense-reward control: H = 4, M = 1, K = 3, C = 30, gamma 0.99, the warm
+start shifted one step; change them with `--horizon`, `--stride`, `--discount` (training)
+and `--sampling-steps`, `--candidates`, `--warm-start-shift` (evaluation). The episodes
+are used as they are: no maze path cutting, no wall penalty.
 """
 
 from __future__ import annotations
@@ -64,6 +64,7 @@ def minari_task(dataset_id: str, root: Path | str | None = None) -> TaskSpec:
         collector=None,  # read from the dataset, never generated
         reports_success=False,
         train_steps=24_000,
+        warm_start_shift=True,  # exact at M = 1, as for the locomotion tasks
         env_spec=spec,
         requirements=tuple(str(r) for r in metadata.get("requirements") or ()),
     )

@@ -19,8 +19,8 @@ class PlannerConfig:
     warm_start: bool = True  # warm-start from the previous selected plan
     warm_start_t: float = 0.3  # signal level of the warm start
     # Move the previous plan one environment step on before the warm start (1/M of a
-    # token; exact when M = 1); off by default, as the paper is silent.
-    warm_start_shift: bool = False
+    # token; exact when M = 1). Default: the task's (on for locomotion, where M = 1).
+    warm_start_shift: bool | None = None
     feasibility: bool = True  # subtract the wall penalty (mazes only)
     feasibility_weight: float = 5.0  # lambda_fea
     # Psi: "any" = 1 if the plan's path (agent radius included) touches a wall, the paper's
@@ -44,12 +44,15 @@ class PlannerConfig:
         _require(0 <= self.noise_seed < 2**32, "--noise-seed in [0, 2^32)")
 
     def resolve(self, task: TaskSpec) -> PlannerConfig:
-        """K, C and Psi's rule filled from `task` where not given: the one place they are
-        defaulted."""
+        """K, C, the warm-start shift and Psi's rule filled from `task` where not given: the
+        one place they are defaulted."""
         return dataclasses.replace(
             self,
             sampling_steps=self.sampling_steps or task.sampling_steps,
             candidates=self.candidates or task.candidates,
+            warm_start_shift=(
+                task.warm_start_shift if self.warm_start_shift is None else self.warm_start_shift
+            ),
             feasibility_mode=self.feasibility_mode or task.feasibility_mode,
         )
 

@@ -15,7 +15,7 @@ from stp.planning.planner import STPPlanner, shift_one_step
 from stp.planning.sampler import sample_plans, warm_start
 from stp.runs.config import ModelConfig
 from stp.runs.run_dir import TrainedRun
-from stp.tasks import get_task
+from stp.tasks import TASKS, get_task
 
 OBS, ACT, HORIZON = 4, 2, 4
 
@@ -374,6 +374,32 @@ def test_shifted_warm_start_moves_the_previous_plan_one_step_on(monkeypatch):
     noise = twin_noise(0, 2, (2, HORIZON, OBS), 2)
     expected = 0.7 * noise[1] + 0.3 * shifted.repeat_interleave(2, dim=0)
     torch.testing.assert_close(sampler.calls[1]["x_start"], expected)
+
+
+@pytest.mark.parametrize("task_shift,option", [(True, None), (False, None), (True, False)])
+def test_warm_start_shift_defaults_to_the_tasks_and_an_option_overrides_it(
+    monkeypatch, task_shift, option
+):
+    planner, sampler, run = wall_case_planner(monkeypatch, True)
+    run.task = dataclasses.replace(run.task, warm_start_shift=task_shift)
+    config = PlannerConfig(candidates=2, warm_start_shift=option)
+    planner = STPPlanner(run, config, -np.ones(ACT), np.ones(ACT))
+    obs = np.repeat(START, 2, axis=0)
+    first = planner.act(obs)
+    planner.act(obs)
+    chosen = torch.as_tensor(first.candidates[np.arange(2), first.best])
+    following = torch.cat([chosen[:, 1:], chosen[:, -1:]], dim=1)
+    shifted = option if option is not None else task_shift
+    previous = chosen + (following - chosen) / run.stride if shifted else chosen
+    noise = twin_noise(0, 2, (2, HORIZON, OBS), 2)
+    expected = 0.7 * noise[1] + 0.3 * previous.repeat_interleave(2, dim=0)
+    torch.testing.assert_close(sampler.calls[-1]["x_start"], expected)
+    assert planner.config.label().startswith("K3-C2-warm-shift" if shifted else "K3-C2-warm-fea")
+
+
+def test_locomotion_tasks_shift_the_warm_start_and_the_others_do_not():
+    shifting = {name for name, task in TASKS.items() if task.warm_start_shift}
+    assert shifting == {name for name, task in TASKS.items() if task.domain == "locomotion"}
 
 
 def test_flow_matching_run_samples_without_step_conditioning(monkeypatch):
