@@ -60,10 +60,11 @@ PROTOCOLS = {
         "ant, a different robot, on data generated in that environment."
     ),
     "locomotion": (
-        "D4RL's normalised return on Gymnasium's v5 MuJoCo robots, on data generated here "
-        "by a Stable-Baselines3 SAC behaviour policy (seed 0; not D4RL's files), 20 "
-        "episodes per training seed (reset seeds 0..19). BC and IQL are d3rlpy 2.8.1's "
-        "defaults, rolled out by the same loop."
+        "D4RL's normalised return on Gymnasium's v5 MuJoCo robots, 1000-step episodes, "
+        "episode i reset with seed i, on data generated here by a Stable-Baselines3 SAC "
+        "behaviour policy (seed 0; not D4RL's files; `data_behaviour_score` is the file's "
+        "own mean episode score). BC, IQL and TD3+BC are d3rlpy 2.8.1's (see "
+        "benchmarks/d3rlpy_train.py), rolled out by the same loop."
     ),
     "kitchen": (
         "D4RL's kitchen protocol on FrankaKitchen-v1: 280 steps, a target task removed once "
@@ -208,12 +209,18 @@ def table(header: list[str], rows: list[list[str]]) -> list[str]:
     return lines + ["| " + " | ".join(row) + " |" for row in rows]
 
 
-def note(record: dict) -> str:
+def conditions(record: dict) -> str:
+    """Where the episodes ran, and a generated locomotion file's own score to beat."""
     parts = [condition(record)] if condition(record) else []
+    if "data_behaviour_score" in record:
+        parts.append(f"the data's behaviour {record['data_behaviour_score']:.1f}")
+    return ", ".join(parts)
+
+
+def note(record: dict) -> str:
+    parts = [conditions(record)] if conditions(record) else []
     if record["seeds"] == 1:
         parts.append("one seed")
-    if "data_behaviour_score" in record:  # a generated locomotion file's own score
-        parts.append(f"the data's behaviour {record['data_behaviour_score']:.1f}")
     return ", ".join(parts)
 
 
@@ -282,7 +289,7 @@ def domain_section(domain: str) -> list[str]:
                     ", ".join(f"{v:.1f}" for v in ours["per_seed"]),
                     f"{ours['seeds']} × {ours['episodes']}",
                     f"{sizes(ours)}, {steps(ours)}",
-                    condition(ours) or "-",
+                    conditions(ours) or "-",
                     score(paper[task]) if task in paper else "-",
                     baseline_text(base, ours),
                     ours["date"],
@@ -314,7 +321,7 @@ def domain_section(domain: str) -> list[str]:
             f"{r['seeds']} × {r['episodes']}",
             r["episode_seeds"],
             f"{sizes(r)}, {steps(r)}",
-            condition(r) or "-",
+            conditions(r) or "-",
             r.get("planner", "-"),
             r["date"],
         ]
