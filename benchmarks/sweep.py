@@ -9,7 +9,8 @@ AntMaze's cpu-preset default being 30 : 1; `stp-id256`: the inverse dynamics on 
 tuples per step at lr 1e-3, AntMaze's and Kitchen's default; `stp-id64`: on the planner's 64 windows
 per step at its lr 3e-4, the other domains' default; `stp-return-weight-2`: each plan's
 shortcut loss weighted exp(2 (R - 1)) by its scaled return R, Diffusion Veteran's
-locomotion planner). A training variant joins a planner
+locomotion planner; `stp-timeout-tail`: the critic's return continued past a timed-out
+episode at its mean reward, `--timeout-tail mean`). A training variant joins a planner
 variant by name: `stp-id64-no-warm-start` is the `stp-id64` run played without warm
 start. Then each planner variant is evaluated on episode
 seeds --episode-seed .. + episodes - 1 (cached in the run's eval/ folder). The variants
@@ -99,6 +100,7 @@ VARIANTS: dict[str, PlannerConfig] = {
     "stp-id256": PlannerConfig(),
     "stp-id64": PlannerConfig(),
     "stp-return-weight-2": PlannerConfig(),
+    "stp-timeout-tail": PlannerConfig(),
 }
 # Variants trained with other settings: (run-name part, how their config differs).
 TRAININGS: dict[str, tuple[str, dict[str, Any]]] = {
@@ -115,6 +117,8 @@ TRAININGS: dict[str, tuple[str, dict[str, Any]]] = {
     ),
     # each plan's loss weighted exp(2 (R - 1)), Diffusion Veteran's locomotion planner
     "stp-return-weight-2": ("rw2", {"objective": {"return_weight": 2.0}}),
+    # the critic target continued past a timed-out episode at its mean reward
+    "stp-timeout-tail": ("tail", {"run": {"timeout_tail": "mean"}}),
 }
 BASELINES = ALGOS  # d3rlpy baselines, trained on the same files (benchmarks/_d3rlpy.py)
 # Maze2D's reference policies (stp/evaluation/references.py): nothing to train.

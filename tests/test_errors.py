@@ -150,6 +150,13 @@ def test_position_weight_on_a_task_without_positions_is_refused(tmp_path: Path, 
     assert not (tmp_path / "run").exists()
 
 
+def test_a_timeout_tail_on_a_task_with_an_absorbing_end_is_refused(tmp_path: Path, capsys):
+    run = ["--run-dir", str(tmp_path / "run"), "--timeout-tail", "mean"]
+    err = one_line_error(["train", "maze2d-umaze", *run], capsys)
+    assert "already treats an episode's end as absorbing; leave it at none" in err
+    assert not (tmp_path / "run").exists()
+
+
 def test_a_file_of_another_shape_or_task_is_refused_before_training(tmp_path: Path, capsys):
     maze_file = write_d4rl(tmp_path / "maze.hdf5", _maze_arrays(500))
     run = ["--run-dir", str(tmp_path / "run"), "--steps", "10"]

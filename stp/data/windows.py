@@ -11,11 +11,15 @@ Batches are gathered with one vectorised index, no Python loop per sample.
 from __future__ import annotations
 
 from dataclasses import dataclass, field
+from typing import Literal
 
 import numpy as np
 import torch
 
 from stp.data.episodes import DatasetError, Episodes
+
+# How the critic target continues past an episode that timed out (see returns_to_go).
+TimeoutTail = Literal["none", "mean"]
 
 
 @dataclass
@@ -143,6 +147,7 @@ def returns_to_go(
     absorbing_end: bool = False,
     terminal_penalty: float = 0.0,
     reward_shift: float = 0.0,
+    timeout_tail: TimeoutTail = "none",
 ) -> np.ndarray:
     """(N,) R_k = sum_h gamma^h r_{k+h} to the episode's end (plus the absorbing tail).
 
@@ -150,16 +155,24 @@ def returns_to_go(
     so the critic ranks plans that lead to a fall below those that do not.
     `reward_shift` is added to every reward: Diffusion Veteran's maze target is
     reward - 1 with gamma = 1, minus the steps still to go, linear in the distance.
+    `timeout_tail="mean"` continues an episode that ends without a terminal (timed out)
+    at its own mean reward, r_mean / (1 - gamma): a window late in a run is then not
+    worth less for being late, which the state alone cannot tell the critic.
     """
+    if timeout_tail not in ("none", "mean"):
+        raise ValueError(f"timeout_tail must be 'none' or 'mean', got {timeout_tail!r}")
     rtg = np.zeros(episodes.num_transitions, dtype=np.float64)
     rewards = episodes.rewards.astype(np.float64) + reward_shift
     rewards[episodes.terminals] += terminal_penalty
     for start, length in zip(episodes.starts, episodes.lengths, strict=False):
         end = start + length
         tail = 0.0
-        if absorbing_end and not episodes.terminals[end - 1] and discount < 1.0:
+        timed_out = not episodes.terminals[end - 1] and discount < 1.0
+        if absorbing_end and timed_out:
             # Value of the absorbing state after the last step: r_last / (1 - gamma).
             tail = rewards[end - 1] / (1.0 - discount)
+        elif timeout_tail == "mean" and timed_out:
+            tail = rewards[start:end].mean() / (1.0 - discount)
         running = tail
         for i in range(end - 1, start - 1, -1):
             running = rewards[i] + discount * running
@@ -194,6 +207,7 @@ class WindowDataset:
         reward_shift: float = 0.0,
         rest_dims: tuple[int, ...] = (),
         id_episodes: Episodes | None = None,
+        timeout_tail: TimeoutTail = "none",
     ):
         """`rest_dims` (e.g. a maze's velocity dims) are zeroed in the padding tokens past an
         episode's end, so a plan that reaches the end holds its last position at rest.
@@ -223,7 +237,9 @@ class WindowDataset:
             )
         self.normalizer = normalizer or Normalizer.fit(steps.observations)
         self.plan_coordinates = PlanCoordinates()  # absolute; training_windows may fit it
-        rtg = returns_to_go(episodes, discount, absorbing_end, terminal_penalty, reward_shift)
+        rtg = returns_to_go(
+            episodes, discount, absorbing_end, terminal_penalty, reward_shift, timeout_tail
+        )
         self.return_scaler = return_scaler or ReturnScaler(float(rtg.min()), float(rtg.max()))
         n = episodes.num_transitions
         ends = episodes.starts + episodes.lengths - 1

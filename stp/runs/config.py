@@ -57,6 +57,10 @@ class TrainConfig:
     stride: int | None = None  # M; default: the task's
     discount: float | None = None  # critic gamma; default: the task's
     reward_shift: float | None = None  # added to rewards in the critic target; default: task's
+    # Critic target past an episode that timed out (no terminal): "none" stops the return
+    # there (the paper's); "mean" continues it at the episode's mean reward, r / (1 - gamma),
+    # so a late window is not worth less for being late (tasks without an absorbing end)
+    timeout_tail: Literal["none", "mean"] = "none"
     seed: int = 0  # training seed (network init and batch sampling)
     log_every: int = 100  # steps between log rows (CSV and TensorBoard)
     checkpoint_every: int = 1000  # steps between checkpoints (last.pt is always kept)
@@ -166,6 +170,11 @@ def resolve_config(config: TrainConfig) -> RunConfig:
         raise ValueError(
             f"--objective.position-weight weighs a maze state's x, y; {task.name} has no "
             "position dims (leave it at 1)"
+        )
+    if config.timeout_tail != "none" and task.absorbing_end:
+        raise ValueError(
+            f"--timeout-tail {config.timeout_tail}: {task.name}'s critic already treats an "
+            "episode's end as absorbing; leave it at none"
         )
     if weight is None:
         weight = task.position_weight if config.preset == "cpu" else 1.0

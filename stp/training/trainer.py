@@ -263,6 +263,7 @@ def training_windows(
         if config.data.maze_paths == "goal" or task.domain == "antmaze"
         else (),
         id_episodes=None if id_episodes is episodes else id_episodes,
+        timeout_tail=config.timeout_tail,
     )
     if plan_coordinates is not None:
         dataset.plan_coordinates = plan_coordinates

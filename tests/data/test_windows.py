@@ -120,6 +120,23 @@ def test_returns_to_go_other_discount(episodes: Episodes) -> None:
     )
 
 
+def test_timeout_tail_continues_a_timed_out_episode_at_its_mean_reward(
+    episodes: Episodes,
+) -> None:
+    """Episode 0 ends on a terminal and keeps its plain return; the others timed out and
+    gain gamma^(steps to the end) * their mean reward / (1 - gamma)."""
+    gamma = 0.9
+    tailed = returns_to_go(episodes, gamma, terminal_penalty=-10.0, timeout_tail="mean")
+    plain = returns_to_go(episodes, gamma, terminal_penalty=-10.0)
+    for e, (start, length) in enumerate(zip(episodes.starts, episodes.lengths, strict=True)):
+        steps = np.arange(start, start + length)
+        last = start + length - 1
+        tail = 0.0 if e == 0 else gamma * REWARDS[steps].mean() / (1 - gamma)
+        np.testing.assert_allclose(tailed[steps] - plain[steps], gamma ** (last - steps) * tail)
+    with pytest.raises(ValueError, match="timeout_tail"):
+        returns_to_go(episodes, gamma, timeout_tail="last")  # type: ignore[arg-type]
+
+
 def test_returns_to_go_terminal_penalty(episodes: Episodes) -> None:
     """Only the terminal episode (steps 0..3) is penalised, discounted back from step 3."""
     gamma = 0.5
