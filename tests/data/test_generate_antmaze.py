@@ -44,17 +44,17 @@ def test_ant_policy_resumes_after_a_kill(tmp_path: Path, monkeypatch: pytest.Mon
 
     path = ant_policy_path(0, tmp_path)
     config = AntPolicyConfig(sac_steps=200, learning_starts=50, checkpoint_every=100)
-    write_record = ant_policy.write_record
+    save_partial = ant_policy.save_partial
 
-    def killed_after_first_checkpoint(target: Path, record) -> None:
-        write_record(target, record)
+    def killed_after_first_checkpoint(model, policy_path: Path, record) -> None:
+        save_partial(model, policy_path, record)
         raise KeyboardInterrupt
 
-    monkeypatch.setattr(ant_policy, "write_record", killed_after_first_checkpoint)
+    monkeypatch.setattr(ant_policy, "save_partial", killed_after_first_checkpoint)
     with pytest.raises(KeyboardInterrupt):
         train_ant_policy(0, path, config, progress=False)
     assert not path.exists() and path.with_name(f"{path.stem}.partial.zip").is_file()
-    monkeypatch.setattr(ant_policy, "write_record", write_record)
+    monkeypatch.setattr(ant_policy, "save_partial", save_partial)
     record = train_ant_policy(0, path, config, progress=False)
     assert record.sac_steps == 200  # continued from step 100, not restarted
     assert [step for step, _ in record.evaluations] == [100, 200]

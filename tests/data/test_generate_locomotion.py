@@ -182,6 +182,43 @@ def test_killed_sac_training_resumes_from_its_checkpoint(tmp_path: Path, monkeyp
     ]
 
 
+def test_a_kill_between_checkpoint_writes_resumes_at_the_models_step(
+    tmp_path: Path, monkeypatch
+) -> None:
+    """The second checkpoint's record and buffer are written, its model is not: the run
+    resumes from the first checkpoint's model, with the buffer and record cut back to it."""
+    from stp.data.generate import sac_runs
+
+    config = BehaviourConfig(
+        max_sac_steps=300, eval_every=150, eval_episodes=1, learning_starts=100,
+        checkpoint_every=100,
+    )  # fmt: skip
+    write = sac_runs.atomic_write
+    model_saves = []
+
+    def killed_at_the_second_model_save(path, save, suffix=""):
+        if path.name.endswith(".partial.zip"):
+            model_saves.append(path)
+            if len(model_saves) == 2:
+                raise KeyboardInterrupt
+        return write(path, save, suffix)
+
+    monkeypatch.setattr(sac_runs, "atomic_write", killed_at_the_second_model_save)
+    with pytest.raises(KeyboardInterrupt):
+        generate_dataset(REPLAY, seed=0, data_dir=tmp_path, progress=False, behaviour=config)
+    policy = behaviour_policy_path(HOPPER, 0, tmp_path)
+    record_at_kill = json.loads(policy.with_name(f"{policy.stem}.partial.json").read_text())
+    assert [step for step, _ in record_at_kill["evaluations"]] == [150]  # ahead of the model
+    monkeypatch.setattr(sac_runs, "atomic_write", write)
+    generate_dataset(REPLAY, seed=0, data_dir=tmp_path, progress=False, behaviour=config)
+    record = json.loads(policy.with_suffix(".json").read_text())
+    assert [step for step, _ in record["evaluations"]] == [150, 300]  # 150 evaluated again
+    arrays, _ = read_d4rl_arrays(generated_dataset_path("hopper-medium-replay", None, 0, tmp_path))
+    assert len(arrays["rewards"]) == 300  # 100 from the model's checkpoint + 200 new
+    assert arrays["timeouts"][99]  # the episode cut at the model's step ends there
+    assert_episodes_are_contiguous(arrays)
+
+
 def test_a_policy_short_of_its_target_is_reported(root: Path, tiny_hopper, capsys) -> None:
     generate_dataset(HOPPER, 50, seed=0, data_dir=root, progress=False, behaviour=tiny_hopper.sac)
     err = capsys.readouterr().err

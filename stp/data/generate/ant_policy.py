@@ -11,7 +11,6 @@ are saved beside the policy (`*.partial.*`), and a killed run continues from the
 
 from __future__ import annotations
 
-import json
 import shutil
 from dataclasses import asdict, dataclass, field
 from pathlib import Path
@@ -25,7 +24,6 @@ from stp.data.generate.sac_runs import (
     has_partial,
     learn_resumably,
     load_partial,
-    partial_paths,
     remove_partial,
     save_partial,
     write_record,
@@ -110,13 +108,11 @@ def train_ant_policy(
     config = config or AntPolicyConfig()
     policy_path.parent.mkdir(parents=True, exist_ok=True)
     env = DirectionFollowingAnt()
-    partial_record = partial_paths(policy_path)[2]
     if has_partial(policy_path):
-        model = load_partial(policy_path, env)
-        saved = json.loads(partial_record.read_text())
-        record = AntPolicyRecord(
-            **{**saved, "evaluations": [tuple(e) for e in saved["evaluations"]]}
-        )
+        model, saved = load_partial(policy_path, env)
+        record = AntPolicyRecord(**saved)
+        if record.evaluations:  # the last evaluation the resumed model had seen
+            record.sac_steps = record.evaluations[-1][0]
     else:
         model = SAC(
             "MlpPolicy",
@@ -136,8 +132,7 @@ def train_ant_policy(
         record.evaluations.append((step, speed))
         record.sac_steps = step
         bar.set_postfix(speed=f"{speed:.2f}")
-        save_partial(model, policy_path)
-        write_record(partial_record, record)
+        save_partial(model, policy_path, record)
 
     learn_resumably(
         model, config.sac_steps, config.checkpoint_every, evaluate_and_save,

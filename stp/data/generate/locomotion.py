@@ -16,7 +16,6 @@ is written as the medium-replay file at the moment of the stop.
 
 from __future__ import annotations
 
-import json
 from dataclasses import asdict, dataclass, field
 from pathlib import Path
 from typing import TYPE_CHECKING, Any
@@ -32,7 +31,6 @@ from stp.data.generate.sac_runs import (
     has_partial,
     learn_resumably,
     load_partial,
-    partial_paths,
     remove_partial,
     save_partial,
     write_record,
@@ -135,13 +133,11 @@ def train_behaviour_policy(
 
     config = config or BehaviourConfig()
     env = task.make_env()
-    partial_record = partial_paths(policy_path)[2]
     if has_partial(policy_path):
-        model = load_partial(policy_path, env)
-        saved = json.loads(partial_record.read_text())
-        record = BehaviourRecord(
-            **{**saved, "evaluations": [tuple(e) for e in saved["evaluations"]]}
-        )
+        model, saved = load_partial(policy_path, env)
+        record = BehaviourRecord(**saved)
+        if record.evaluations:  # the last evaluation the resumed model had seen
+            record.sac_steps, record.stop_score = record.evaluations[-1]
         record.config = asdict(config)  # the options it continues under (--max-sac-steps may move)
     else:
         model = SAC(
@@ -156,8 +152,7 @@ def train_behaviour_policy(
         record = BehaviourRecord(task.env_id, seed, 0, float("nan"), False, config=asdict(config))
 
     def checkpoint(step: int, bar: tqdm) -> None:
-        save_partial(model, policy_path)
-        write_record(partial_record, record, indent=None)
+        save_partial(model, policy_path, record)
 
     def stop_at_target(step: int, bar: tqdm) -> bool:
         if step % config.eval_every != 0 and step < config.max_sac_steps:

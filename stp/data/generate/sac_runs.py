@@ -2,9 +2,10 @@
 continues.
 
 Both SAC-trained policies (locomotion's behaviour policies, AntMaze's ant) train through
-`learn_resumably`, which saves their model, replay buffer and record beside the final
-policy every few thousand steps (`*.partial.*`), atomically; a run that was killed
-continues from there.
+`learn_resumably`, which saves their record, replay buffer and model beside the final
+policy every few thousand steps (`*.partial.*`), each atomically and the model last; a run
+that was killed continues from its model's step, so a kill between two of the writes
+leaves a buffer and record that are cut back to it.
 """
 
 from __future__ import annotations
@@ -38,26 +39,40 @@ def has_partial(policy_path: Path) -> bool:
     return all(path.is_file() for path in partial_paths(policy_path))
 
 
-def load_partial(policy_path: Path, env: gym.Env) -> SAC:
-    """The unfinished run's model with its replay buffer; the stored episode is cut
-    there, since `learn()` starts a fresh one on resume."""
+def load_partial(policy_path: Path, env: gym.Env) -> tuple[SAC, dict[str, Any]]:
+    """The unfinished run's model with its replay buffer and record, all at the model's step.
+
+    The buffer and record are written before the model, so after a kill they can be ahead
+    of it: the buffer only ever appends (it holds the whole run), so it is cut to the
+    model's step, and so are the record's evaluations. The stored episode is cut there,
+    since `learn()` starts a fresh one on resume.
+    """
     from stable_baselines3 import SAC
 
-    partial_model, partial_buffer, _ = partial_paths(policy_path)
+    partial_model, partial_buffer, partial_record = partial_paths(policy_path)
     model = SAC.load(partial_model, env=env, device="cpu")
     model.load_replay_buffer(partial_buffer)
     buffer = model.replay_buffer
     assert buffer is not None
-    last = (buffer.pos - 1) % buffer.buffer_size
-    buffer.dones[last], buffer.timeouts[last] = 1.0, 1.0
-    return model
+    step = model.num_timesteps
+    if buffer.full or buffer.pos < step:
+        raise RuntimeError(
+            f"{partial_buffer} holds {buffer.pos} steps, fewer than its model's {step}: "
+            f"delete the {policy_path.stem}.partial* files to train this policy afresh"
+        )
+    buffer.pos = step
+    buffer.dones[step - 1], buffer.timeouts[step - 1] = 1.0, 1.0
+    record = json.loads(partial_record.read_text())
+    record["evaluations"] = [tuple(e) for e in record["evaluations"] if e[0] <= step]
+    return model, record
 
 
-def save_partial(model: SAC, policy_path: Path) -> None:
-    """The model and its replay buffer (the record is the caller's to write)."""
-    partial_model, partial_buffer, _ = partial_paths(policy_path)
-    atomic_write(partial_model, model.save, ".zip")  # SB3 appends a missing suffix
+def save_partial(model: SAC, policy_path: Path, record: Any) -> None:
+    """The record, the replay buffer and then the model, the step a resumed run starts at."""
+    partial_model, partial_buffer, partial_record = partial_paths(policy_path)
+    write_record(partial_record, record, indent=None)
     atomic_write(partial_buffer, model.save_replay_buffer, ".pkl")
+    atomic_write(partial_model, model.save, ".zip")  # SB3 appends a missing suffix
 
 
 def remove_partial(policy_path: Path) -> None:
