@@ -10,7 +10,8 @@ tuples per step at lr 1e-3, AntMaze's and Kitchen's default; `stp-id64`: on the 
 per step at its lr 3e-4, the other domains' default; `stp-return-weight-2`: each plan's
 shortcut loss weighted exp(2 (R - 1)) by its scaled return R, Diffusion Veteran's
 locomotion planner; `stp-timeout-tail`: the critic's return continued past a timed-out
-episode at its mean reward, `--timeout-tail mean`). A training variant joins a planner
+episode at its mean reward, `--timeout-tail mean`, locomotion's default;
+`stp-no-timeout-tail`: stopped there, `--timeout-tail none`). A training variant joins a planner
 variant by name: `stp-id64-no-warm-start` is the `stp-id64` run played without warm
 start. Then each planner variant is evaluated on episode
 seeds --episode-seed .. + episodes - 1 (cached in the run's eval/ folder). The variants
@@ -101,6 +102,7 @@ VARIANTS: dict[str, PlannerConfig] = {
     "stp-id64": PlannerConfig(),
     "stp-return-weight-2": PlannerConfig(),
     "stp-timeout-tail": PlannerConfig(),
+    "stp-no-timeout-tail": PlannerConfig(),
 }
 # Variants trained with other settings: (run-name part, how their config differs).
 TRAININGS: dict[str, tuple[str, dict[str, Any]]] = {
@@ -117,8 +119,10 @@ TRAININGS: dict[str, tuple[str, dict[str, Any]]] = {
     ),
     # each plan's loss weighted exp(2 (R - 1)), Diffusion Veteran's locomotion planner
     "stp-return-weight-2": ("rw2", {"objective": {"return_weight": 2.0}}),
-    # the critic target continued past a timed-out episode at its mean reward
+    # the critic target continued past a timed-out episode at its mean reward (locomotion's
+    # default), and stopped there (the paper's, the other domains' default)
     "stp-timeout-tail": ("tail", {"run": {"timeout_tail": "mean"}}),
+    "stp-no-timeout-tail": ("no-tail", {"run": {"timeout_tail": "none"}}),
 }
 BASELINES = ALGOS  # d3rlpy baselines, trained on the same files (benchmarks/_d3rlpy.py)
 # Maze2D's reference policies (stp/evaluation/references.py): nothing to train.

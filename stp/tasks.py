@@ -64,6 +64,8 @@ class TaskSpec:
     # --warm-start-shift when not given: move the previous plan one environment step on
     # before the warm start (see PlannerConfig.warm_start_shift)
     warm_start_shift: bool = False
+    # --timeout-tail when not given (see TrainConfig.timeout_tail)
+    timeout_tail: Literal["none", "mean"] = "none"
     env_kwargs: dict = field(default_factory=dict)  # extra gym.make arguments
     # AntMaze only: "d4rl" (D4RL's ant and maze, where D4RL's files and ours were
     # recorded) or "gymnasium-robotics" (where Minari's were); a run records which.
@@ -283,6 +285,9 @@ def _locomotion_tasks() -> list[TaskSpec]:
                     # halfcheetah-medium 14.6 unshifted, 37.2 shifted (docs/design.md,
                     # "Warm start").
                     warm_start_shift=True,
+                    # A timed-out window's return continues at its episode's mean reward:
+                    # hopper-medium 80.8 without, 91.5 with (docs/design.md, "Critic target").
+                    timeout_tail="mean",
                 )
             )
     return tasks

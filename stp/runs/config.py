@@ -59,8 +59,9 @@ class TrainConfig:
     reward_shift: float | None = None  # added to rewards in the critic target; default: task's
     # Critic target past an episode that timed out (no terminal): "none" stops the return
     # there (the paper's); "mean" continues it at the episode's mean reward, r / (1 - gamma),
-    # so a late window is not worth less for being late (tasks without an absorbing end)
-    timeout_tail: Literal["none", "mean"] = "none"
+    # so a late window is not worth less for being late (tasks without an absorbing end).
+    # Default: the task's (locomotion "mean", else "none").
+    timeout_tail: Literal["none", "mean"] | None = None
     seed: int = 0  # training seed (network init and batch sampling)
     log_every: int = 100  # steps between log rows (CSV and TensorBoard)
     checkpoint_every: int = 1000  # steps between checkpoints (last.pt is always kept)
@@ -122,6 +123,7 @@ def config_to_dict(config: TrainConfig) -> dict:
 
 def config_from_dict(raw: dict) -> TrainConfig:
     raw = dict(raw)
+    raw.setdefault("timeout_tail", "none")  # runs saved without the key had no tail
     objective = ShortcutObjectiveConfig(**raw.pop("objective"))
     data = dict(raw.pop("data"))
     for key in ("path", "data_dir"):
@@ -142,7 +144,9 @@ def config_from_dict(raw: dict) -> TrainConfig:
 
 
 # What resolve_config fills in; a RunConfig has none of them None.
-RESOLVED_FIELDS = ("steps", "horizon", "stride", "discount", "reward_shift", "run_dir", "model")
+RESOLVED_FIELDS = (
+    "steps", "horizon", "stride", "discount", "reward_shift", "timeout_tail", "run_dir", "model",
+)  # fmt: skip
 
 
 @dataclass(kw_only=True)
@@ -155,6 +159,7 @@ class RunConfig(TrainConfig):
     stride: int
     discount: float
     reward_shift: float
+    timeout_tail: Literal["none", "mean"]
     run_dir: Path
     model: tyro.conf.Suppress[ModelConfig]
 
@@ -171,7 +176,7 @@ def resolve_config(config: TrainConfig) -> RunConfig:
             f"--objective.position-weight weighs a maze state's x, y; {task.name} has no "
             "position dims (leave it at 1)"
         )
-    if config.timeout_tail != "none" and task.absorbing_end:
+    if config.timeout_tail not in (None, "none") and task.absorbing_end:
         raise ValueError(
             f"--timeout-tail {config.timeout_tail}: {task.name}'s critic already treats an "
             "episode's end as absorbing; leave it at none"
@@ -206,6 +211,7 @@ def resolve_config(config: TrainConfig) -> RunConfig:
             "objective": dataclasses.replace(config.objective, position_weight=weight),
             "id_batch_size": config.id_batch_size or task.id_batch_size,
             "id_lr": config.id_lr or task.id_lr,
+            "timeout_tail": config.timeout_tail or task.timeout_tail,
         }
     )
 

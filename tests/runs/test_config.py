@@ -4,7 +4,13 @@ from __future__ import annotations
 
 import pytest
 
-from stp.runs.config import TrainConfig, resolve_config
+from stp.runs.config import (
+    RunConfig,
+    TrainConfig,
+    config_from_dict,
+    config_to_dict,
+    resolve_config,
+)
 
 
 def test_antmaze_and_kitchen_train_their_inverse_dynamics_on_their_own_batch_and_rate():
@@ -46,3 +52,27 @@ def test_a_width_the_heads_do_not_divide_is_refused():
         TrainConfig(task="kitchen-partial", width=66)
     with pytest.raises(ValueError, match="--depth >= 1"):
         TrainConfig(task="kitchen-partial", depth=0)
+
+
+@pytest.mark.parametrize(
+    ("task", "option", "resolved"),
+    [
+        ("hopper-medium", None, "mean"),  # locomotion continues a timed-out return
+        ("halfcheetah-medium-replay", None, "mean"),
+        ("hopper-medium", "none", "none"),  # the paper's target, on request
+        ("kitchen-mixed", None, "none"),
+        ("kitchen-mixed", "mean", "mean"),
+        ("maze2d-umaze", None, "none"),
+    ],
+)
+def test_the_timeout_tail_defaults_to_the_tasks_and_an_option_overrides_it(
+    task: str, option: str | None, resolved: str
+) -> None:
+    assert resolve_config(TrainConfig(task=task, timeout_tail=option)).timeout_tail == resolved
+
+
+def test_a_saved_config_without_a_timeout_tail_reads_as_none() -> None:
+    saved = config_to_dict(resolve_config(TrainConfig(task="hopper-medium")))
+    del saved["timeout_tail"]
+    loaded = config_from_dict(saved)
+    assert isinstance(loaded, RunConfig) and loaded.timeout_tail == "none"
