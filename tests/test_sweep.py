@@ -125,6 +125,14 @@ def test_variants_that_train_differently_get_their_own_run(tmp_path: Path):
     leaning = sweeps.train_config("hopper-medium", 1, 100, tmp_path, "stp-return-weight-2")
     assert leaning.run_dir == tmp_path / "hopper-medium-rw2-seed1"
     assert (leaning.objective.return_weight, plain.objective.return_weight) == (2.0, 0.0)
+    # The task's own critic target, and the other one by name
+    hopper = sweeps.train_config("hopper-medium", 1, 100, tmp_path)
+    plain_target = sweeps.train_config("hopper-medium", 1, 100, tmp_path, "stp-no-timeout-tail")
+    assert (hopper.timeout_tail, plain_target.timeout_tail) == ("mean", "none")
+    assert plain_target.run_dir == tmp_path / "hopper-medium-no-tail-seed1"
+    assert sweeps.split_variant("stp-no-timeout-tail-no-warm-start") == (
+        "stp-no-timeout-tail", sweeps.VARIANTS["stp-no-warm-start"]
+    )  # fmt: skip
     # A planner-only variant plays the default run.
     assert sweeps.train_config("maze2d-umaze", 1, 100, tmp_path, "stp-k1") == plain
     wide = sweeps.train_config("maze2d-umaze", 1, 100, tmp_path, "stp-id256", width=128)
