@@ -17,6 +17,8 @@ import gymnasium as gym
 D4RL_URL = "http://rail.eecs.berkeley.edu/datasets/offline_rl"  # D4RL's dataset server
 
 FeasibilityMode = Literal["any", "prefix", "count"]  # Psi's rules, see envs/maze.py
+# How the critic target continues past an episode that timed out (data/windows.py)
+TimeoutTail = Literal["none", "mean"]
 
 
 @dataclass(frozen=True)
@@ -65,7 +67,7 @@ class TaskSpec:
     # before the warm start (see PlannerConfig.warm_start_shift)
     warm_start_shift: bool = False
     # --timeout-tail when not given (see TrainConfig.timeout_tail)
-    timeout_tail: Literal["none", "mean"] = "none"
+    timeout_tail: TimeoutTail = "none"
     env_kwargs: dict = field(default_factory=dict)  # extra gym.make arguments
     # AntMaze only: "d4rl" (D4RL's ant and maze, where D4RL's files and ours were
     # recorded) or "gymnasium-robotics" (where Minari's were); a run records which.

@@ -11,15 +11,12 @@ Batches are gathered with one vectorised index, no Python loop per sample.
 from __future__ import annotations
 
 from dataclasses import dataclass, field
-from typing import Literal
 
 import numpy as np
 import torch
 
 from stp.data.episodes import DatasetError, Episodes
-
-# How the critic target continues past an episode that timed out (see returns_to_go).
-TimeoutTail = Literal["none", "mean"]
+from stp.tasks import TimeoutTail
 
 
 @dataclass

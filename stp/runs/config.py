@@ -15,7 +15,7 @@ from stp.data.minari_tasks import task_named
 from stp.data.sources import recorded_environment
 from stp.models.config import PRESETS, ModelConfig, model_preset
 from stp.objectives.config import ShortcutObjectiveConfig
-from stp.tasks import TaskSpec
+from stp.tasks import TaskSpec, TimeoutTail
 
 
 @dataclass
@@ -61,7 +61,7 @@ class TrainConfig:
     # there (the paper's); "mean" continues it at the episode's mean reward, r / (1 - gamma),
     # so a late window is not worth less for being late (tasks without an absorbing end).
     # Default: the task's (locomotion "mean", else "none").
-    timeout_tail: Literal["none", "mean"] | None = None
+    timeout_tail: TimeoutTail | None = None
     seed: int = 0  # training seed (network init and batch sampling)
     log_every: int = 100  # steps between log rows (CSV and TensorBoard)
     checkpoint_every: int = 1000  # steps between checkpoints (last.pt is always kept)
@@ -159,7 +159,7 @@ class RunConfig(TrainConfig):
     stride: int
     discount: float
     reward_shift: float
-    timeout_tail: Literal["none", "mean"]
+    timeout_tail: TimeoutTail
     run_dir: Path
     model: tyro.conf.Suppress[ModelConfig]
 
