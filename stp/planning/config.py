@@ -28,6 +28,12 @@ class PlannerConfig:
     # one that stays clear longest wins; "count" = plan tokens inside walls. Default: the
     # task's.
     feasibility_mode: FeasibilityMode | None = None
+    # Standard deviation of the sampling noise x_0 (the paper's: 1). Below 1 the plans
+    # gather nearer the data's most likely futures, away from the behaviour's exploration.
+    noise_scale: float = 1.0
+    # Execute the mean of the inverse-dynamics actions of the N best-scored candidates
+    # (the paper's: 1, the best plan's action). The next warm start is the best plan.
+    top_actions: int = 1
     noise_seed: int = 0  # sampling-noise seed of environment 0 (environment j: noise_seed + j)
     # torch.compile the shortcut model (same plans within float rounding): faster per
     # call after a one-time compile of seconds to a minute; eager where compiling fails.
@@ -41,6 +47,8 @@ class PlannerConfig:
         _require(self.candidates is None or self.candidates >= 1, "--candidates >= 1")
         _require(0.0 <= self.warm_start_t < 1.0, "--warm-start-t in [0, 1)")
         _require(0.0 <= self.feasibility_weight < math.inf, "--feasibility-weight finite, >= 0")
+        _require(0.0 < self.noise_scale < math.inf, "--noise-scale finite, > 0")
+        _require(self.top_actions >= 1, "--top-actions >= 1")
         _require(0 <= self.noise_seed < 2**32, "--noise-seed in [0, 2^32)")
 
     def resolve(self, task: TaskSpec) -> PlannerConfig:
@@ -69,6 +77,10 @@ class PlannerConfig:
             label += f"{self.warm_start_t:g}"
         if self.warm_start and self.warm_start_shift:
             label += "-shift"
+        if self.noise_scale != 1.0:
+            label += f"-scale{self.noise_scale:g}"
+        if self.top_actions != 1:
+            label += f"-top{self.top_actions}"
         if self.noise_seed:
             label += f"-noise{self.noise_seed}"
         if not self.feasibility:

@@ -138,6 +138,8 @@ class STPPlanner:
                     for i in index.tolist()
                 ]
             )  # (n*C, H, D)
+            if self.config.noise_scale != 1.0:
+                noise = noise * self.config.noise_scale
             coordinates = self.run.plan_coordinates
             if self.config.warm_start and self.previous is not None:
                 previous = self.previous[index]
@@ -176,7 +178,19 @@ class STPPlanner:
                 )
             best = scores.argmax(dim=1)  # (N,)
             chosen = plans.view(n, c, h, -1)[torch.arange(n, device=self.device), best]  # (N, H, D)
-            actions = self.run.networks.inverse_dynamics(chosen[:, 0], chosen[:, 1])
+            if self.config.top_actions == 1:
+                actions = self.run.networks.inverse_dynamics(chosen[:, 0], chosen[:, 1])
+            else:
+                top = scores.topk(min(self.config.top_actions, c), dim=1).indices  # (N, k)
+                rows_k = torch.arange(n, device=self.device)[:, None]
+                best_plans = plans.view(n, c, h, -1)[rows_k, top]  # (N, k, H, D)
+                actions = (
+                    self.run.networks.inverse_dynamics(
+                        best_plans[:, :, 0].flatten(0, 1), best_plans[:, :, 1].flatten(0, 1)
+                    )
+                    .view(n, top.shape[1], -1)
+                    .mean(dim=1)
+                )
             actions = torch.clamp(actions, self.action_low, self.action_high)
             if rows is None:
                 self.previous = chosen

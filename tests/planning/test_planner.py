@@ -650,7 +650,6 @@ def test_counts_of_decisions_without_a_feasible_candidate(monkeypatch):
     assert (planner.decisions, planner.decisions_without_feasible) == (2, 0)
     assert step.feasible.tolist() == [[False, True], [True, False]]
     assert step.candidate_scores.dtype == torch.float32  # the penalty keeps the critic's dtype
-    assert step.candidate_scores.dtype == torch.float32  # the penalty keeps the critic's dtype
     monkeypatch.setattr(planner_module, "feasibility_penalty", lambda *a: np.ones((2, 2)))
     planner.act(np.repeat(START, 2, axis=0))  # now none is
     assert (planner.decisions, planner.decisions_without_feasible) == (4, 2)
@@ -681,3 +680,49 @@ def test_actions_are_clamped_to_both_bounds(monkeypatch):
     actions = planner.act(np.repeat(START, 2, axis=0)).actions
     np.testing.assert_array_equal(actions, [[-0.5, 0.5], [0.5, -0.5]])
     assert actions.dtype == np.float64
+
+
+def test_noise_scale_scales_the_fresh_and_the_warm_start_noise(monkeypatch):
+    planner, sampler, _ = wall_case_planner(monkeypatch, True, noise_scale=0.5)
+    obs = np.repeat(START, 2, axis=0)
+    first = planner.act(obs)
+    planner.act(obs)
+    noise = twin_noise(0, 2, (2, HORIZON, OBS), 2)
+    torch.testing.assert_close(sampler.calls[0]["x_start"], 0.5 * noise[0])
+    chosen = torch.as_tensor(first.candidates[np.arange(2), first.best])
+    expected = 0.7 * 0.5 * noise[1] + 0.3 * chosen.repeat_interleave(2, dim=0)
+    torch.testing.assert_close(sampler.calls[1]["x_start"], expected)
+
+
+@pytest.mark.parametrize("top", [2, 5])
+def test_top_actions_average_the_best_candidates_and_keep_the_best_plan(monkeypatch, top):
+    planner, _, run = wall_case_planner(monkeypatch, False)
+    config = dataclasses.replace(planner.config, top_actions=top)
+    planner = STPPlanner(run, config, np.full(ACT, -100.0), np.full(ACT, 100.0))
+    step = planner.act(np.repeat(START, 2, axis=0))
+    # Both candidates (C = 2, so also for top = 5): 10 x the first move, through the
+    # wall (0, +1 cell) and around it (+1 cell, 0), averaged.
+    np.testing.assert_allclose(step.actions, [[5.0, 5.0], [5.0, 5.0]], atol=1e-5)
+    best = torch.as_tensor(step.candidates[np.arange(2), step.best])
+    torch.testing.assert_close(planner.previous, best)  # the critic's choice still warm-starts
+
+
+def test_the_default_planner_executes_the_best_plans_action(monkeypatch):
+    planner, _, run = wall_case_planner(monkeypatch, False)
+    planner = STPPlanner(run, planner.config, np.full(ACT, -100.0), np.full(ACT, 100.0))
+    step = planner.act(np.repeat(START, 2, axis=0))
+    np.testing.assert_allclose(step.actions, [[0.0, 10.0], [0.0, 10.0]], atol=1e-5)  # through
+
+
+@pytest.mark.parametrize("option", [{"noise_scale": 0.0}, {"top_actions": 0}])
+def test_sampling_options_out_of_range_are_refused(option):
+    with pytest.raises(ValueError, match="invalid option"):
+        PlannerConfig(**option)
+
+
+def test_sampling_options_name_the_evaluation():
+    task = get_task("hopper-medium")
+    plain = PlannerConfig().resolve(task).label()
+    assert PlannerConfig(noise_scale=0.5, top_actions=3).resolve(task).label() == (
+        plain.replace("-fea", "-scale0.5-top3-fea")
+    )
