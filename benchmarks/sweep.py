@@ -81,6 +81,9 @@ def results_path(task: str) -> Path:
 VARIANTS: dict[str, PlannerConfig] = {
     "stp": PlannerConfig(),
     "stp-no-warm-start": PlannerConfig(warm_start=False),
+    # the best plan's own first action, the paper's (locomotion's default: the mean of 10)
+    "stp-best-action": PlannerConfig(top_actions=1),
+    "stp-no-warm-start-best-action": PlannerConfig(warm_start=False, top_actions=1),
     # the previous plan moved one environment step on before the warm start (exact at M = 1)
     "stp-warm-start-shift": PlannerConfig(warm_start_shift=True),
     "stp-no-psi": PlannerConfig(feasibility=False),

@@ -68,6 +68,8 @@ class TaskSpec:
     warm_start_shift: bool = False
     # --timeout-tail when not given (see TrainConfig.timeout_tail)
     timeout_tail: TimeoutTail = "none"
+    # --top-actions when not given (see PlannerConfig.top_actions)
+    top_actions: int = 1
     env_kwargs: dict = field(default_factory=dict)  # extra gym.make arguments
     # AntMaze only: "d4rl" (D4RL's ant and maze, where D4RL's files and ours were
     # recorded) or "gymnasium-robotics" (where Minari's were); a run records which.
@@ -290,6 +292,10 @@ def _locomotion_tasks() -> list[TaskSpec]:
                     # A timed-out window's return continues at its episode's mean reward:
                     # hopper-medium 80.8 without, 91.5 with (docs/design.md, "Critic target").
                     timeout_tail="mean",
+                    # The mean first action of the 10 best of 30 plans, not the best plan's:
+                    # SAC's data hold sampled actions, and one plan carries their noise
+                    # (docs/design.md, "Top actions").
+                    top_actions=10,
                 )
             )
     return tasks

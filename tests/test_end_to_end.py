@@ -108,7 +108,7 @@ def test_locomotion_train_then_evaluate(tiny_hopper, tiny_config: TrainConfig, m
     summary, out = evaluate_run(
         run_dir, PlannerConfig(candidates=4), episodes=2, parallel=2, progress=False
     )
-    assert out.name == "K3-C4-warm-shift-fea5-step30-n2-seed0.json"  # M = 1: shifted
+    assert out.name == "K3-C4-warm-shift-top10-fea5-step30-n2-seed0.json"  # M = 1: shifted
     assert summary.success_rate is None  # locomotion has no success notion
     assert not out.with_suffix(".png").exists()  # pictures are drawn for mazes only
     returns = np.array(json.loads(out.read_text())["returns"])

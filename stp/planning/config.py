@@ -32,8 +32,9 @@ class PlannerConfig:
     # gather nearer the data's most likely futures, away from the behaviour's exploration.
     noise_scale: float = 1.0
     # Execute the mean of the inverse-dynamics actions of the N best-scored candidates
-    # (the paper's: 1, the best plan's action). The next warm start is the best plan.
-    top_actions: int = 1
+    # (the paper's: 1, the best plan's action); the next warm start is still the best
+    # plan. Default: the task's (10 for locomotion, 1 elsewhere).
+    top_actions: int | None = None
     noise_seed: int = 0  # sampling-noise seed of environment 0 (environment j: noise_seed + j)
     # torch.compile the shortcut model (same plans within float rounding): faster per
     # call after a one-time compile of seconds to a minute; eager where compiling fails.
@@ -48,12 +49,12 @@ class PlannerConfig:
         _require(0.0 <= self.warm_start_t < 1.0, "--warm-start-t in [0, 1)")
         _require(0.0 <= self.feasibility_weight < math.inf, "--feasibility-weight finite, >= 0")
         _require(0.0 < self.noise_scale < math.inf, "--noise-scale finite, > 0")
-        _require(self.top_actions >= 1, "--top-actions >= 1")
+        _require(self.top_actions is None or self.top_actions >= 1, "--top-actions >= 1")
         _require(0 <= self.noise_seed < 2**32, "--noise-seed in [0, 2^32)")
 
     def resolve(self, task: TaskSpec) -> PlannerConfig:
-        """K, C, the warm-start shift and Psi's rule filled from `task` where not given: the
-        one place they are defaulted."""
+        """K, C, the warm-start shift, Psi's rule and the top actions filled from `task` where
+        not given: the one place they are defaulted."""
         return dataclasses.replace(
             self,
             sampling_steps=self.sampling_steps or task.sampling_steps,
@@ -62,6 +63,7 @@ class PlannerConfig:
                 task.warm_start_shift if self.warm_start_shift is None else self.warm_start_shift
             ),
             feasibility_mode=self.feasibility_mode or task.feasibility_mode,
+            top_actions=self.top_actions or task.top_actions,
         )
 
     def from_episode(self, first: int) -> PlannerConfig:
@@ -79,7 +81,7 @@ class PlannerConfig:
             label += "-shift"
         if self.noise_scale != 1.0:
             label += f"-scale{self.noise_scale:g}"
-        if self.top_actions != 1:
+        if self.top_actions not in (None, 1):
             label += f"-top{self.top_actions}"
         if self.noise_seed:
             label += f"-noise{self.noise_seed}"

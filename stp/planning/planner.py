@@ -80,6 +80,7 @@ class STPPlanner:
         self.steps: int = config.sampling_steps  # type: ignore[assignment]
         self.candidates: int = config.candidates  # type: ignore[assignment]
         self.feasibility_mode: FeasibilityMode = config.feasibility_mode  # type: ignore[assignment]
+        self.top_actions: int = config.top_actions  # type: ignore[assignment]
         self.model = run.networks.sampling_model
         if config.compile:
             self.model = CompiledShortcut(self.model)
@@ -178,10 +179,10 @@ class STPPlanner:
                 )
             best = scores.argmax(dim=1)  # (N,)
             chosen = plans.view(n, c, h, -1)[torch.arange(n, device=self.device), best]  # (N, H, D)
-            if self.config.top_actions == 1:
+            if self.top_actions == 1:
                 actions = self.run.networks.inverse_dynamics(chosen[:, 0], chosen[:, 1])
             else:
-                top = scores.topk(min(self.config.top_actions, c), dim=1).indices  # (N, k)
+                top = scores.topk(min(self.top_actions, c), dim=1).indices  # (N, k)
                 rows_k = torch.arange(n, device=self.device)[:, None]
                 best_plans = plans.view(n, c, h, -1)[rows_k, top]  # (N, k, H, D)
                 actions = (

@@ -721,8 +721,24 @@ def test_sampling_options_out_of_range_are_refused(option):
 
 
 def test_sampling_options_name_the_evaluation():
-    task = get_task("hopper-medium")
-    plain = PlannerConfig().resolve(task).label()
-    assert PlannerConfig(noise_scale=0.5, top_actions=3).resolve(task).label() == (
-        plain.replace("-fea", "-scale0.5-top3-fea")
-    )
+    hopper, umaze = get_task("hopper-medium"), get_task("maze2d-umaze")
+    assert PlannerConfig().resolve(hopper).label() == "K3-C30-warm-shift-top10-fea5"
+    assert PlannerConfig(top_actions=1).resolve(hopper).label() == "K3-C30-warm-shift-fea5"
+    assert PlannerConfig().resolve(umaze).label() == "K3-C30-warm-fea5"
+    scaled = PlannerConfig(noise_scale=0.5, top_actions=3).resolve(umaze)
+    assert scaled.label() == "K3-C30-warm-scale0.5-top3-fea5"
+
+
+@pytest.mark.parametrize("task_top", [1, 10])
+@pytest.mark.parametrize("option", [None, 1, 4])
+def test_top_actions_default_to_the_tasks_and_an_option_overrides_it(task_top, option):
+    run = make_run()
+    run.task = dataclasses.replace(run.task, top_actions=task_top)
+    planner = STPPlanner(run, PlannerConfig(top_actions=option), -np.ones(ACT), np.ones(ACT))
+    assert planner.top_actions == (task_top if option is None else option)
+
+
+def test_locomotion_tasks_average_ten_actions_and_the_others_take_the_best():
+    averaging = {name for name, task in TASKS.items() if task.top_actions != 1}
+    assert averaging == {name for name, task in TASKS.items() if task.domain == "locomotion"}
+    assert all(TASKS[name].top_actions == 10 for name in averaging)
