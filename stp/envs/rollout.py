@@ -131,7 +131,7 @@ def rollout(
                 next_obs.append(o)
                 # Every env has the same time limit; a terminated one (e.g. a fallen
                 # hopper) stops collecting reward but keeps stepping harmlessly.
-                if terminated:
+                if terminated and not isinstance(env, _Finished):
                     envs[j] = _Finished(o, env)
             obs = np.stack(next_obs)
             path.append(obs)

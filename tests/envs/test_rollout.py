@@ -222,3 +222,31 @@ def test_a_fallen_hopper_is_no_longer_planned_for_and_the_other_is_named_by_its_
     assert all(len(o) == 1 and r.tolist() == [last] for o, r in later)
     assert result.policy_actions == sum(steps)
     assert first_down != last
+
+
+class FallsAtOnceIfOdd(gym.Env):
+    """Falls on its first step when reset with an odd seed; otherwise runs to the limit."""
+
+    observation_space = gym.spaces.Box(-1.0, 1.0, (1,))
+    action_space = gym.spaces.Box(-1.0, 1.0, (1,))
+    closed = 0
+
+    def reset(self, *, seed=None, options=None):
+        self.falls = bool(seed % 2)
+        return np.zeros(1, np.float32), {}
+
+    def step(self, action):
+        return np.zeros(1, np.float32), 1.0, self.falls, False, {}
+
+    def close(self):
+        FallsAtOnceIfOdd.closed += 1
+
+
+def test_an_early_fall_beside_a_long_episode_is_wrapped_and_closed_once() -> None:
+    # 1500 steps after the fall: a fallen env must not be re-wrapped at every step (its
+    # close() would then recurse past Python's limit of 1000 frames).
+    FallsAtOnceIfOdd.closed = 0
+    length = 1500
+    result = rollout(FallsAtOnceIfOdd, length, Factory("zero"), 2, seed=0, progress=False)
+    np.testing.assert_array_equal(result.returns, [length, 1.0])
+    assert FallsAtOnceIfOdd.closed == 2
