@@ -179,19 +179,16 @@ class STPPlanner:
                 )
             best = scores.argmax(dim=1)  # (N,)
             chosen = plans.view(n, c, h, -1)[torch.arange(n, device=self.device), best]  # (N, H, D)
+            # The executed action: the mean of the top candidates' (the best plan's alone
+            # when top_actions is 1); the warm start keeps the best plan either way.
             if self.top_actions == 1:
-                actions = self.run.networks.inverse_dynamics(chosen[:, 0], chosen[:, 1])
+                top = best[:, None]
             else:
-                top = scores.topk(min(self.top_actions, c), dim=1).indices  # (N, k)
-                rows_k = torch.arange(n, device=self.device)[:, None]
-                best_plans = plans.view(n, c, h, -1)[rows_k, top]  # (N, k, H, D)
-                actions = (
-                    self.run.networks.inverse_dynamics(
-                        best_plans[:, :, 0].flatten(0, 1), best_plans[:, :, 1].flatten(0, 1)
-                    )
-                    .view(n, top.shape[1], -1)
-                    .mean(dim=1)
-                )
+                top = scores.topk(min(self.top_actions, c), dim=1).indices
+            acting = plans.view(n, c, h, -1)[torch.arange(n, device=self.device)[:, None], top]
+            first, second = acting[:, :, 0].flatten(0, 1), acting[:, :, 1].flatten(0, 1)
+            actions = self.run.networks.inverse_dynamics(first, second)
+            actions = actions.view(n, top.shape[1], -1).mean(dim=1)
             actions = torch.clamp(actions, self.action_low, self.action_high)
             if rows is None:
                 self.previous = chosen
