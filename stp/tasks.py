@@ -132,6 +132,10 @@ ADROIT_REWARD_NOTE = (
 def _make_gym(spec: TaskSpec) -> gym.Env:
     import gymnasium_robotics
 
+    from stp.envs.mujoco_warnings import drop_gymnasium_model_deprecation
+
+    drop_gymnasium_model_deprecation()
+
     if spec.domain == "adroit" and not spec.env_id.startswith("AdroitHandPen"):
         warnings.warn(ADROIT_REWARD_NOTE, stacklevel=2)  # once per process
 
