@@ -5,9 +5,11 @@ Runs in .venv-d3rlpy (benchmarks/setup_d3rlpy.sh), not in the project's venv. BC
 d3rlpy's defaults; IQL takes its paper's settings for the file's `--domain` (batch 256,
 lr 3e-4; locomotion and Maze2D: expectile 0.7, temperature 3; AntMaze: reward - 1,
 expectile 0.9, temperature 10; Kitchen and Adroit: expectile 0.7, temperature 0.5,
-dropout 0.1 in the actor); TD3+BC d3rlpy's defaults, which are its paper's (alpha 2.5,
-batch 256, lr 3e-4, policy noise 0.2 clipped at 0.5, actor every 2nd step). All three
-standardise observations.
+dropout 0.1 in the actor; on locomotion files, as IQL's code does for hopper, walker2d and
+halfcheetah, rewards scaled by 1000 / the file's range of episode returns and the actor's
+rate cosine-decayed to 0 over --steps; elsewhere the actor's rate is constant); TD3+BC
+d3rlpy's defaults, which are its paper's (alpha 2.5, batch 256, lr 3e-4, policy noise 0.2
+clipped at 0.5, actor every 2nd step). All three standardise observations.
 """
 
 from __future__ import annotations
@@ -62,8 +64,22 @@ def main() -> None:
     scaler = d3rlpy.preprocessing.StandardObservationScaler()
     if args.algo == "iql":
         expectile, weight_temp, actor_dropout = IQL_SETTINGS.get(args.domain, IQL_LOCOMOTION)
+        locomotion = args.domain == "locomotion"
         config = d3rlpy.algos.IQLConfig(
             observation_scaler=scaler,
+            # temperature 3 is set for returns spanning 1000
+            reward_scaler=(
+                d3rlpy.preprocessing.ReturnBasedRewardScaler(multiplier=1000.0)
+                if locomotion
+                else None
+            ),
+            actor_optim_factory=d3rlpy.optimizers.AdamFactory(
+                lr_scheduler_factory=(
+                    d3rlpy.optimizers.CosineAnnealingLRFactory(T_max=args.steps)
+                    if locomotion
+                    else None
+                )
+            ),
             batch_size=256,
             actor_learning_rate=3e-4,
             critic_learning_rate=3e-4,
