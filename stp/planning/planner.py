@@ -4,10 +4,11 @@ For N environments at once: sample C candidate plans each (one network call per
 shortcut step for all N x C plans), score them with the critic minus lambda_fea times
 the feasibility penalty, keep the best plan per environment and read the action off its
 first stride with the inverse dynamics model (with `top_actions` N > 1, the mean of the N
-best plans' actions). The best plan warm-starts the next step. By default it is reused as it is (the paper does not shift it); token 0 is replaced
-by the new state. `warm_start_shift` moves it one environment step on first: its tokens
-are M steps apart, so each token moves 1/M of the way to the next (a whole token, which
-is exact, when M = 1; linear interpolation otherwise; the last token is held).
+best plans' actions). The best plan warm-starts the next step. By default it is reused
+as it is (the paper does not shift it); token 0 is replaced by the new state.
+`warm_start_shift` moves it one environment step on first: its tokens are M steps apart,
+so each token moves 1/M of the way to the next (a whole token, which is exact, when
+M = 1; linear interpolation otherwise; the last token is held).
 """
 
 from __future__ import annotations
