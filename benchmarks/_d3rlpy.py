@@ -14,6 +14,7 @@ from pathlib import Path
 
 import numpy as np
 import torch
+from _d3rlpy_recipe import baseline_recipe, check_recipe
 
 from stp.data.d4rl import write_d4rl
 from stp.data.sources import load_task_episodes
@@ -58,9 +59,11 @@ def baseline_dir(task_name: str, algo: str, steps: int, seed: int, root: Path) -
 def trained_policy(task_name: str, algo: str, steps: int, seed: int, root: Path) -> Path:
     """Train `algo` on the task's generated data unless already done; returns its dir.
 
-    d3rlpy reads the episodes stp's own loader yields (the file's episodes, the Kitchen's
-    30-dim state), written in D4RL's layout beside the policy and deleted once d3rlpy exits,
-    so a baseline learns from exactly the states its evaluation observes.
+    A policy already there is reused only if it was trained with the current recipe
+    (`check_recipe`). d3rlpy reads the episodes stp's own loader yields (the file's
+    episodes, the Kitchen's 30-dim state), written in D4RL's layout beside the policy and
+    deleted once d3rlpy exits, so a baseline learns from exactly the states its evaluation
+    observes.
     """
     if not D3RLPY_PYTHON.exists():
         raise FileNotFoundError(
@@ -68,7 +71,9 @@ def trained_policy(task_name: str, algo: str, steps: int, seed: int, root: Path)
         )
     task = get_task(task_name)
     out = baseline_dir(task.name, algo, steps, seed, root)
-    if not (out / "policy.pt").exists():
+    if (out / "policy.pt").exists():
+        check_recipe(out, baseline_recipe(algo, task.domain, steps))
+    else:
         data = baseline_training_file(task_name, out)
         command = [str(D3RLPY_PYTHON), "benchmarks/d3rlpy_train.py", "--data", str(data)]
         command += ["--algo", algo, "--steps", str(steps), "--seed", str(seed)]

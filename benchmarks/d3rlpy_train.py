@@ -1,15 +1,12 @@
 """Train d3rlpy's BC, IQL or TD3+BC on a D4RL-layout HDF5 file and export a TorchScript
 policy.
 
-Runs in .venv-d3rlpy (benchmarks/setup_d3rlpy.sh), not in the project's venv. BC takes
-d3rlpy's defaults; IQL takes its paper's settings for the file's `--domain` (batch 256,
-lr 3e-4; locomotion and Maze2D: expectile 0.7, temperature 3; AntMaze: reward - 1,
-expectile 0.9, temperature 10; Kitchen and Adroit: expectile 0.7, temperature 0.5,
-dropout 0.1 in the actor; on locomotion files, as IQL's code does for hopper, walker2d and
-halfcheetah, rewards scaled by 1000 / the file's range of episode returns and the actor's
-rate cosine-decayed to 0 over --steps; elsewhere the actor's rate is constant); TD3+BC
-d3rlpy's defaults, which are its paper's (alpha 2.5, batch 256, lr 3e-4, policy noise 0.2
-clipped at 0.5, actor every 2nd step). All three standardise observations.
+Runs in .venv-d3rlpy (benchmarks/setup_d3rlpy.sh), not in the project's venv. The settings
+are `_d3rlpy_recipe.baseline_recipe`'s for the algorithm and the file's `--domain` (IQL's
+paper's per domain; TD3+BC's paper's; BC d3rlpy's defaults at batch 256); they are written
+beside the policy as recipe.json, so a cached policy is only reused under the same recipe.
+Batches are drawn as d3rlpy draws them (uniform over transitions) but by one array index
+(`ArrayTransitions`): d3rlpy's per-transition Python loop took 40% of BC's step time here.
 """
 
 from __future__ import annotations
@@ -18,19 +15,88 @@ import argparse
 import json
 import time
 from pathlib import Path
+from typing import Any
 
 import d3rlpy
 import h5py
 import numpy as np
+from _d3rlpy_recipe import IQL_SETTINGS, RECIPE_FILE, baseline_recipe
 
-# IQL's per-domain (expectile, temperature, actor dropout), from its paper's appendix;
-# every other domain takes its locomotion settings.
-IQL_LOCOMOTION: tuple[float, float, float | None] = (0.7, 3.0, None)
-IQL_SETTINGS: dict[str, tuple[float, float, float | None]] = {
-    "antmaze": (0.9, 10.0, None),
-    "kitchen": (0.7, 0.5, 0.1),
-    "adroit": (0.7, 0.5, 0.1),
-}
+
+class ArrayTransitions(d3rlpy.dataset.MDPDataset):
+    """An MDPDataset whose batches are one fancy index into arrays of all its transitions.
+
+    Its transitions are d3rlpy's (BasicTransitionPicker's): every step of an episode that
+    ended in a terminal (next observation and action zero there), all but the last of one
+    that timed out. Returns-to-go are not kept: BC, IQL and TD3+BC do not use them.
+    """
+
+    def __init__(self, **arrays: np.ndarray):
+        super().__init__(**arrays)
+        parts: dict[str, list[np.ndarray]] = {
+            k: [] for k in ("obs", "action", "reward", "next_obs", "next_action", "terminal")
+        }
+        for episode in self.episodes:
+            n = episode.transition_count
+            obs, actions = episode.observations, episode.actions
+            end = [np.zeros_like(obs[:1]), np.zeros_like(actions[:1])] if episode.terminated else []
+            parts["obs"].append(obs[:n])
+            parts["action"].append(actions[:n])
+            parts["reward"].append(episode.rewards[:n])
+            parts["next_obs"].append(np.concatenate([obs[1 : n + 1], *end[:1]]))
+            parts["next_action"].append(np.concatenate([actions[1 : n + 1], *end[1:]]))
+            terminal = np.zeros((n, 1), np.float32)
+            if episode.terminated:
+                terminal[-1] = 1.0
+            parts["terminal"].append(terminal)
+        self.arrays = {k: np.concatenate(v).astype(np.float32) for k, v in parts.items()}
+        assert len(self.arrays["obs"]) == self.transition_count
+
+    def sample_transition_batch(self, batch_size: int) -> d3rlpy.dataset.TransitionMiniBatch:
+        rows = np.random.randint(self.transition_count, size=batch_size)  # d3rlpy.seed's
+        batch = {k: v[rows] for k, v in self.arrays.items()}
+        return d3rlpy.dataset.TransitionMiniBatch(
+            observations=batch["obs"],
+            actions=batch["action"],
+            rewards=batch["reward"],
+            next_observations=batch["next_obs"],
+            next_actions=batch["next_action"],
+            terminals=batch["terminal"],
+            intervals=np.ones((batch_size, 1), np.float32),
+            transitions=[],
+        )
+
+
+def d3rlpy_config(recipe: dict[str, Any]) -> d3rlpy.base.LearnableConfig:
+    """The d3rlpy config a recipe names (observations standardised for every algorithm)."""
+    scaler = d3rlpy.preprocessing.StandardObservationScaler()
+    if recipe["algo"] == "bc":
+        return d3rlpy.algos.BCConfig(observation_scaler=scaler, batch_size=recipe["batch_size"])
+    if recipe["algo"] == "td3bc":
+        settings = {k: v for k, v in recipe.items() if k not in ("algo", "reward_shift")}
+        return d3rlpy.algos.TD3PlusBCConfig(observation_scaler=scaler, **settings)
+    cosine = recipe["actor_cosine_steps"]
+    return d3rlpy.algos.IQLConfig(
+        observation_scaler=scaler,
+        reward_scaler=(
+            None
+            if recipe["return_scale"] is None
+            else d3rlpy.preprocessing.ReturnBasedRewardScaler(multiplier=recipe["return_scale"])
+        ),
+        actor_optim_factory=d3rlpy.optimizers.AdamFactory(
+            lr_scheduler_factory=(
+                None if cosine is None else d3rlpy.optimizers.CosineAnnealingLRFactory(T_max=cosine)
+            )
+        ),
+        batch_size=recipe["batch_size"],
+        actor_learning_rate=recipe["actor_learning_rate"],
+        critic_learning_rate=recipe["critic_learning_rate"],
+        expectile=recipe["expectile"],
+        weight_temp=recipe["weight_temp"],
+        actor_encoder_factory=d3rlpy.models.VectorEncoderFactory(
+            dropout_rate=recipe["actor_dropout"]
+        ),
+    )
 
 
 def main() -> None:
@@ -47,51 +113,22 @@ def main() -> None:
         "its locomotion ones for any other",
     )
     args = parser.parse_args()
+    recipe = baseline_recipe(args.algo, args.domain, args.steps)
     with h5py.File(args.data, "r") as f:
         arrays = {
             k: f[k][()] for k in ("observations", "actions", "rewards", "terminals", "timeouts")
         }
     timeouts = arrays["timeouts"].astype(np.float32)
     timeouts[-1] = 1.0  # d3rlpy drops a trailing episode with neither flag set
-    dataset = d3rlpy.dataset.MDPDataset(
+    dataset = ArrayTransitions(
         observations=arrays["observations"].astype(np.float32),
         actions=arrays["actions"].astype(np.float32),
-        rewards=arrays["rewards"].astype(np.float32) - (1.0 if args.domain == "antmaze" else 0.0),
+        rewards=arrays["rewards"].astype(np.float32) + recipe.get("reward_shift", 0.0),
         terminals=arrays["terminals"].astype(np.float32),
         timeouts=timeouts,
     )
     d3rlpy.seed(args.seed)
-    scaler = d3rlpy.preprocessing.StandardObservationScaler()
-    if args.algo == "iql":
-        expectile, weight_temp, actor_dropout = IQL_SETTINGS.get(args.domain, IQL_LOCOMOTION)
-        locomotion = args.domain == "locomotion"
-        config = d3rlpy.algos.IQLConfig(
-            observation_scaler=scaler,
-            # temperature 3 is set for returns spanning 1000
-            reward_scaler=(
-                d3rlpy.preprocessing.ReturnBasedRewardScaler(multiplier=1000.0)
-                if locomotion
-                else None
-            ),
-            actor_optim_factory=d3rlpy.optimizers.AdamFactory(
-                lr_scheduler_factory=(
-                    d3rlpy.optimizers.CosineAnnealingLRFactory(T_max=args.steps)
-                    if locomotion
-                    else None
-                )
-            ),
-            batch_size=256,
-            actor_learning_rate=3e-4,
-            critic_learning_rate=3e-4,
-            expectile=expectile,
-            weight_temp=weight_temp,
-            actor_encoder_factory=d3rlpy.models.VectorEncoderFactory(dropout_rate=actor_dropout),
-        )
-    elif args.algo == "td3bc":
-        config = d3rlpy.algos.TD3PlusBCConfig(observation_scaler=scaler)
-    else:
-        config = d3rlpy.algos.BCConfig(observation_scaler=scaler, batch_size=256)
-    algo = config.create(device="cpu:0")
+    algo = d3rlpy_config(recipe).create(device="cpu:0")
     tick = time.perf_counter()
     algo.fit(
         dataset,
@@ -104,6 +141,8 @@ def main() -> None:
     args.out.mkdir(parents=True, exist_ok=True)
     algo.save_policy(str(args.out / "policy.pt"))
     (args.out / "train_seconds.json").write_text(json.dumps({"seconds": seconds}) + "\n")
+    # Last: a folder with a recipe holds a finished policy.
+    (args.out / RECIPE_FILE).write_text(json.dumps(recipe, indent=2) + "\n")
 
 
 if __name__ == "__main__":

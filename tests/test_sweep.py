@@ -75,7 +75,8 @@ def test_a_baseline_variant_gives_records_beside_stp_s_from_its_cached_evaluatio
     algo: str, tiny_config: TrainConfig, tmp_path: Path, monkeypatch: pytest.MonkeyPatch
 ):
     import numpy as np
-    from _d3rlpy import BaselineResult
+    from _d3rlpy import BaselineResult, baseline_dir
+    from _d3rlpy_recipe import RECIPE_FILE, baseline_recipe
 
     from stp.evaluation.scores import summarize
     from stp.tasks import get_task
@@ -85,6 +86,10 @@ def test_a_baseline_variant_gives_records_beside_stp_s_from_its_cached_evaluatio
 
     def fake_baseline(name, algo, steps, seed, episodes, root, episode_seed):
         calls.append((name, algo, steps, seed, episodes, episode_seed))
+        out = baseline_dir(name, algo, steps, seed, root)  # what d3rlpy_train.py leaves
+        out.mkdir(parents=True)
+        recipe = baseline_recipe(algo, task.domain, steps)
+        (out / RECIPE_FILE).write_text(json.dumps(recipe))
         rewards = np.zeros((episodes, task.episode_length))
         rewards[:, -(10 + seed) :] = 1.0  # seed s: the last 10 + s steps rewarded
         seconds = 60.0 * (1 + seed)  # d3rlpy's fit() time
@@ -254,6 +259,63 @@ def test_a_baseline_reads_the_written_episodes_and_deletes_them_once_trained(
     assert command[command.index("--data") + 1] == str(out / "data.hdf5")
     assert command[command.index("--domain") + 1] == "antmaze"  # IQL's AntMaze settings
     assert not (out / "data.hdf5").exists()
+
+
+def test_a_cached_baseline_is_reused_only_under_the_recipe_it_was_trained_with(
+    tmp_path: Path, monkeypatch: pytest.MonkeyPatch
+):
+    import _d3rlpy
+    from _d3rlpy_recipe import RECIPE_FILE, StaleBaselineError, baseline_recipe
+
+    commands = []
+    monkeypatch.setattr(_d3rlpy, "D3RLPY_PYTHON", tmp_path)
+    monkeypatch.setattr(_d3rlpy.subprocess, "run", lambda c, check: commands.append(c))
+    out = _d3rlpy.baseline_dir("hopper-medium", "iql", 10, 0, tmp_path)
+    out.mkdir()
+    (out / "policy.pt").write_bytes(b"")
+    recipe = baseline_recipe("iql", "locomotion", 10)
+
+    with pytest.raises(StaleBaselineError, match=r"has no recipe\.json"):
+        _d3rlpy.trained_policy("hopper-medium", "iql", 10, 0, tmp_path)
+    (out / RECIPE_FILE).write_text(json.dumps(recipe))
+    assert _d3rlpy.trained_policy("hopper-medium", "iql", 10, 0, tmp_path) == out
+    (out / RECIPE_FILE).write_text(json.dumps({**recipe, "expectile": 0.9, "return_scale": None}))
+    with pytest.raises(StaleBaselineError, match=r"\(expectile, return_scale differ"):
+        _d3rlpy.trained_policy("hopper-medium", "iql", 10, 0, tmp_path)
+    assert commands == []  # never retrained over the cached policy
+
+
+def test_a_cached_baseline_evaluation_is_refused_under_another_recipe(tmp_path: Path):
+    from _d3rlpy_recipe import RECIPE_FILE, StaleBaselineError, baseline_recipe
+
+    sweep = sweeps.Sweep(["kitchen-mixed"], [0], ["bc"], 20, 2, 0, tmp_path, 300)
+    out = sweeps.baseline_dir("kitchen-mixed", "bc", 300, 0, tmp_path)
+    out.mkdir()
+    (out / "eval-n2-seed0.json").write_text(json.dumps({"score": 1.0}))
+    (out / RECIPE_FILE).write_text(json.dumps({**baseline_recipe("bc", "kitchen", 300), "x": 1}))
+    with pytest.raises(StaleBaselineError, match="x differ"):
+        sweeps.baseline_evaluated("kitchen-mixed", "bc", 0, sweep, tmp_path, None)
+    (out / RECIPE_FILE).write_text(json.dumps(baseline_recipe("bc", "kitchen", 300)))
+    assert sweeps.baseline_evaluated("kitchen-mixed", "bc", 0, sweep, tmp_path, None) == {
+        "score": 1.0
+    }
+
+
+def test_the_recipes_give_each_algorithm_its_paper_s_settings_per_domain():
+    from _d3rlpy_recipe import baseline_recipe
+
+    iql = {d: baseline_recipe("iql", d, 1000) for d in ("locomotion", "antmaze", "kitchen")}
+    assert [(r["expectile"], r["weight_temp"]) for r in iql.values()] == [
+        (0.7, 3.0),
+        (0.9, 10.0),
+        (0.7, 0.5),
+    ]
+    assert iql["locomotion"]["return_scale"] == 1000.0
+    assert iql["locomotion"]["actor_cosine_steps"] == 1000
+    assert iql["antmaze"]["reward_shift"] == -1.0 and iql["kitchen"]["actor_dropout"] == 0.1
+    assert baseline_recipe("td3bc", "locomotion", 1000)["alpha"] == 2.5
+    with pytest.raises(ValueError, match="unknown baseline 'cql'"):
+        baseline_recipe("cql", "locomotion", 1000)
 
 
 def test_a_failed_baseline_still_deletes_its_training_file(
