@@ -64,7 +64,7 @@ PROTOCOLS = {
         "episode i reset with seed i, on data generated here by a Stable-Baselines3 SAC "
         "behaviour policy (seed 0; not D4RL's files; `data_behaviour_score` is the file's "
         "own mean episode score). BC, IQL and TD3+BC are d3rlpy 2.8.1's (see "
-        "benchmarks/d3rlpy_train.py), rolled out by the same loop."
+        "benchmarks/_d3rlpy_recipe.py), rolled out by the same loop."
     ),
     "kitchen": (
         "D4RL's kitchen protocol on FrankaKitchen-v1: 280 steps, a target task removed once "

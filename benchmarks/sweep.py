@@ -16,7 +16,7 @@ variant by name: `stp-id64-no-warm-start` is the `stp-id64` run played without w
 start. Then each planner variant is evaluated on episode
 seeds --episode-seed .. + episodes - 1 (cached in the run's eval/ folder). The variants
 `bc`, `iql` and `td3bc` are d3rlpy's BC, IQL and TD3+BC (IQL with its paper's settings per
-domain, see benchmarks/d3rlpy_train.py), each trained for --baseline-steps on the same file with
+domain, see benchmarks/_d3rlpy_recipe.py), each trained for --baseline-steps on the same file with
 the same training seed and rolled out on the same episode seeds by the same loop (needs `bash
 benchmarks/setup_d3rlpy.sh`). The variants `expert` and `random` are the reference
 policies (Maze2D's waypoint expert, the Kitchen's scripted controllers doing the four
