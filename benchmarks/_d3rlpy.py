@@ -56,11 +56,17 @@ def baseline_dir(task_name: str, algo: str, steps: int, seed: int, root: Path) -
     return root / f"{task_name}-d3rlpy-{algo}-{steps}steps-seed{seed}"
 
 
+def check_cached_baseline(out: Path, task_name: str, algo: str, steps: int) -> None:
+    """Refuse the cached policy (and its evaluations) in `out` unless it was trained with
+    the current recipe for the task's domain."""
+    check_recipe(out, baseline_recipe(algo, get_task(task_name).domain, steps))
+
+
 def trained_policy(task_name: str, algo: str, steps: int, seed: int, root: Path) -> Path:
     """Train `algo` on the task's generated data unless already done; returns its dir.
 
     A policy already there is reused only if it was trained with the current recipe
-    (`check_recipe`). d3rlpy reads the episodes stp's own loader yields (the file's
+    (`check_cached_baseline`). d3rlpy reads the episodes stp's own loader yields (the file's
     episodes, the Kitchen's 30-dim state), written in D4RL's layout beside the policy and
     deleted once d3rlpy exits, so a baseline learns from exactly the states its evaluation
     observes.
@@ -72,7 +78,7 @@ def trained_policy(task_name: str, algo: str, steps: int, seed: int, root: Path)
     task = get_task(task_name)
     out = baseline_dir(task.name, algo, steps, seed, root)
     if (out / "policy.pt").exists():
-        check_recipe(out, baseline_recipe(algo, task.domain, steps))
+        check_cached_baseline(out, task_name, algo, steps)
     else:
         data = baseline_training_file(task_name, out)
         command = [str(D3RLPY_PYTHON), "benchmarks/d3rlpy_train.py", "--data", str(data)]

@@ -33,35 +33,27 @@ class ArrayTransitions(d3rlpy.dataset.MDPDataset):
 
     def __init__(self, **arrays: np.ndarray):
         super().__init__(**arrays)
-        parts: dict[str, list[np.ndarray]] = {
-            k: [] for k in ("obs", "action", "reward", "next_obs", "next_action", "terminal")
-        }
+        fields = ("observations", "actions", "rewards", "next_observations", "next_actions")
+        parts: dict[str, list[np.ndarray]] = {k: [] for k in (*fields, "terminals")}
         for episode in self.episodes:
             n = episode.transition_count
             obs, actions = episode.observations, episode.actions
-            end = [np.zeros_like(obs[:1]), np.zeros_like(actions[:1])] if episode.terminated else []
-            parts["obs"].append(obs[:n])
-            parts["action"].append(actions[:n])
-            parts["reward"].append(episode.rewards[:n])
-            parts["next_obs"].append(np.concatenate([obs[1 : n + 1], *end[:1]]))
-            parts["next_action"].append(np.concatenate([actions[1 : n + 1], *end[1:]]))
-            terminal = np.zeros((n, 1), np.float32)
-            if episode.terminated:
-                terminal[-1] = 1.0
-            parts["terminal"].append(terminal)
+            next_obs, next_actions = obs[1 : n + 1], actions[1 : n + 1]
+            terminals = np.zeros((n, 1), np.float32)
+            if episode.terminated:  # d3rlpy's next observation and action there are zero
+                next_obs = np.concatenate([next_obs, np.zeros_like(obs[:1])])
+                next_actions = np.concatenate([next_actions, np.zeros_like(actions[:1])])
+                terminals[-1] = 1.0
+            row = (obs[:n], actions[:n], episode.rewards[:n], next_obs, next_actions, terminals)
+            for k, part in zip(parts, row, strict=True):
+                parts[k].append(part)
         self.arrays = {k: np.concatenate(v).astype(np.float32) for k, v in parts.items()}
-        assert len(self.arrays["obs"]) == self.transition_count
+        assert len(self.arrays["observations"]) == self.transition_count
 
     def sample_transition_batch(self, batch_size: int) -> d3rlpy.dataset.TransitionMiniBatch:
         rows = np.random.randint(self.transition_count, size=batch_size)  # d3rlpy.seed's
-        batch = {k: v[rows] for k, v in self.arrays.items()}
         return d3rlpy.dataset.TransitionMiniBatch(
-            observations=batch["obs"],
-            actions=batch["action"],
-            rewards=batch["reward"],
-            next_observations=batch["next_obs"],
-            next_actions=batch["next_action"],
-            terminals=batch["terminal"],
+            **{k: v[rows] for k, v in self.arrays.items()},
             intervals=np.ones((batch_size, 1), np.float32),
             transitions=[],
         )

@@ -59,8 +59,7 @@ from typing import Any
 
 import numpy as np
 from _common import OUT, over_seeds, table
-from _d3rlpy import ALGOS, baseline_dir, evaluate_baseline
-from _d3rlpy_recipe import baseline_recipe, check_recipe
+from _d3rlpy import ALGOS, baseline_dir, check_cached_baseline, evaluate_baseline
 from _jobs import LocalJobs, Needs, RayJobs
 from _stp_runs import evaluated, train_or_reuse
 
@@ -354,7 +353,7 @@ def baseline_evaluated(
     out = baseline_dir(task, algo, sweep.baseline_steps, seed, root)
     cached = out / f"eval-n{sweep.episodes}-seed{sweep.episode_seed}.json"
     if cached.exists():  # of the policy there, which must have the current recipe
-        check_recipe(out, baseline_recipe(algo, get_task(task).domain, sweep.baseline_steps))
+        check_cached_baseline(out, task, algo, sweep.baseline_steps)
     else:
         result = evaluate_baseline(
             task, algo, sweep.baseline_steps, seed, sweep.episodes, root, sweep.episode_seed
