@@ -21,6 +21,8 @@ from stp.runs.config import RunConfig, TrainConfig, resolve_config
 from stp.runs.run_dir import RunPaths, read_config, trained_step
 from stp.tasks import get_task
 from stp.training.resuming import resumes
+from stp.training.state_value import read_state_value, train_state_value
+from stp.training.state_value_config import StateValueConfig
 from stp.training.trainer import train
 
 
@@ -83,6 +85,10 @@ def evaluated(
     planner = planner.resolve(task)
     cached = RunPaths(run_dir).evaluation(planner.label(), trained_step(run_dir), episodes, seed)
     cached.parent.mkdir(parents=True, exist_ok=True)
+    extra_seconds = 0.0
+    if planner.ranking == "state-value":  # V(s) first, with stp train-value's defaults
+        value = read_state_value(train_state_value(run_dir, StateValueConfig(), progress=False))
+        extra_seconds = value["seconds"]
     # Two sweeps wanting the same evaluation: the second waits and reads the first's.
     with FileLock(str(cached.with_suffix(".lock"))):
         result = json.loads(cached.read_text()) if cached.exists() else None
@@ -92,7 +98,9 @@ def evaluated(
             )
             result = json.loads(cached.read_text())
     sizes = {"width": config.model.hidden, "depth": config.model.depth}
-    return {**result, "train_seconds": logged_train_seconds(run_dir), **sizes}
+    seconds = logged_train_seconds(run_dir)
+    seconds = None if seconds is None else seconds + extra_seconds
+    return {**result, "train_seconds": seconds, **sizes}
 
 
 def logged_train_seconds(run_dir: Path) -> float | None:

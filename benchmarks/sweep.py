@@ -95,6 +95,9 @@ VARIANTS: dict[str, PlannerConfig] = {
     "stp-k4": PlannerConfig(sampling_steps=4),
     "stp-k8": PlannerConfig(sampling_steps=8),
     "stp-c1": PlannerConfig(candidates=1),  # one plan, no choice: what the critic adds
+    # Plans ranked by a TD-learnt V(s) of their states (stp train-value), not the critic.
+    "stp-state-value": PlannerConfig(ranking="state-value"),
+    "stp-state-value-best-action": PlannerConfig(ranking="state-value", top_actions=1),
     "stp-k1-no-warm-start": PlannerConfig(sampling_steps=1, warm_start=False),
     "stp-k2-no-warm-start": PlannerConfig(sampling_steps=2, warm_start=False),
     "stp-arrivals": PlannerConfig(),

@@ -18,6 +18,7 @@ from stp.data.generate.behaviour_config import BehaviourConfig
 from stp.planning.config import PlannerConfig
 from stp.runs.config import TrainConfig
 from stp.storage import check_writable, describe_os_error
+from stp.training.state_value_config import StateValueConfig
 
 
 @dataclass
@@ -186,6 +187,22 @@ def train_command(
     return run_dir
 
 
+def train_value_command(
+    run_dir: tyro.conf.Positional[Path],
+    config: Annotated[StateValueConfig, tyro.conf.arg(name="")] = StateValueConfig(),  # noqa: B008
+    threads: int | None = None,  # torch's CPU threads (default: the free cores); see stp train
+) -> None:
+    """Train a run's state value V(s) by TD(0), for `stp evaluate RUN_DIR --ranking
+    state-value` (Diffusion Veteran's locomotion ranking). Run again to resume it."""
+    from stp.training.distributed import refuse_torchrun
+    from stp.training.state_value import train_state_value
+
+    refuse_torchrun("train-value")
+    _use_threads(threads)
+    _after_interrupt(lambda: "run the same command again; it resumes from state_value.pt")
+    print(f"state value: {train_state_value(run_dir, config)}")
+
+
 def evaluate_command(
     run_dir: tyro.conf.Positional[Path],
     planner: Annotated[PlannerConfig, tyro.conf.arg(name="")] = PlannerConfig(),  # noqa: B008
@@ -273,6 +290,7 @@ def main(argv: list[str] | None = None) -> None:
                 "tasks": tasks_command,
                 "data": data_command,
                 "train": train_command,
+                "train-value": train_value_command,
                 "evaluate": evaluate_command,
                 "run": run_command,
             },

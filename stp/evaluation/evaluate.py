@@ -56,7 +56,7 @@ def evaluate_run(
             f"need --seed in [0, 2^32 - episodes] (episode i resets with seed + i), got {seed}"
         )
     device = resolve_device(device)  # a wrong --device fails before anything is read
-    run = load_run(Path(run_dir), device)
+    run = load_run(Path(run_dir), device, state_value=planner.ranking == "state-value")
     out_dir = Path(run_dir) / "eval"
     # Fail before minutes of rollouts, not after, when results cannot be written.
     needed = results_bytes(episodes, plot) + video_bytes(videos)

@@ -5,6 +5,7 @@ from __future__ import annotations
 import dataclasses
 import math
 from dataclasses import dataclass
+from typing import Literal
 
 from stp.tasks import FeasibilityMode, TaskSpec
 
@@ -35,6 +36,10 @@ class PlannerConfig:
     # (the paper's: 1, the best plan's action); the next warm start is still the best
     # plan. Default: the task's (10 for locomotion, 1 elsewhere).
     top_actions: int | None = None
+    # What scores the candidates: "critic", the plan critic V(x) (the paper's); or
+    # "state-value", the sum of V(s) over the planned states, V learnt by TD(0) with
+    # `stp train-value RUN_DIR` first (Diffusion Veteran's locomotion ranking).
+    ranking: Literal["critic", "state-value"] = "critic"
     noise_seed: int = 0  # sampling-noise seed of environment 0 (environment j: noise_seed + j)
     # torch.compile the shortcut model (same plans within float rounding): faster per
     # call after a one-time compile of seconds to a minute; eager where compiling fails.
@@ -83,6 +88,8 @@ class PlannerConfig:
             label += f"-scale{self.noise_scale:g}"
         if self.top_actions not in (None, 1):
             label += f"-top{self.top_actions}"
+        if self.ranking == "state-value":
+            label += "-sv"
         if self.noise_seed:
             label += f"-noise{self.noise_seed}"
         if not self.feasibility:

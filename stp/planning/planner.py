@@ -1,7 +1,8 @@
 """Algorithm 1's planning step, batched over environments and candidates.
 
 For N environments at once: sample C candidate plans each (one network call per
-shortcut step for all N x C plans), score them with the critic minus lambda_fea times
+shortcut step for all N x C plans), score them with the critic (or, with
+`ranking="state-value"`, the sum of V(s) over the planned states) minus lambda_fea times
 the feasibility penalty, keep the best plan per environment and read the action off its
 first stride with the inverse dynamics model (with `top_actions` N > 1, the mean of the N
 best plans' actions). The best plan warm-starts the next step. By default it is reused
@@ -21,6 +22,7 @@ import numpy as np
 import torch
 
 from stp.envs.layouts import task_layout
+from stp.models.state_value import PlannedStatesValue
 from stp.planning.compiled import CompiledShortcut
 from stp.planning.config import PlannerConfig
 from stp.planning.feasibility import feasibility_penalty
@@ -83,6 +85,15 @@ class STPPlanner:
         self.feasibility_mode: FeasibilityMode = config.feasibility_mode  # type: ignore[assignment]
         self.top_actions: int = config.top_actions  # type: ignore[assignment]
         self.model = run.networks.sampling_model
+        if config.ranking == "state-value":
+            if run.state_value is None:
+                raise ValueError(
+                    "--ranking state-value needs the run's V(s): load the run with "
+                    "load_run(..., state_value=True) after `stp train-value RUN_DIR`"
+                )
+            self.score: torch.nn.Module = PlannedStatesValue(run.state_value)
+        else:
+            self.score = run.networks.critic
         if config.compile:
             self.model = CompiledShortcut(self.model)
         # Where the run's networks are (load_run's device): noise and plans are made there.
@@ -165,7 +176,7 @@ class STPPlanner:
                 min_trained_step=self.run.min_trained_step,
             )
             plans = coordinates.from_flow(plans)
-            scores = self.run.networks.critic(plans).view(n, c)
+            scores = self.score(plans).view(n, c)
             plans_raw = self.run.normalizer.unnormalize(plans).view(n, c, h, -1)
             feasible = None
             if self.layout is not None:

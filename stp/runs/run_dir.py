@@ -13,6 +13,7 @@ import torch
 from stp.data.windows import Normalizer, PlanCoordinates
 from stp.device import resolve_device
 from stp.models.networks import STPNetworks
+from stp.models.state_value import StateValue
 from stp.runs.checkpoint import CheckpointError, load_checkpoint
 from stp.runs.config import (
     RESOLVED_FIELDS,
@@ -134,11 +135,17 @@ class TrainedRun:
     min_trained_step: float  # smallest d > 0 it was trained on; smaller steps run as d = 0
     # The space its shortcut model samples plans in (default: the normalised states).
     plan_coordinates: PlanCoordinates = field(default_factory=PlanCoordinates)
+    # V(s), when `stp train-value` has trained one (training/state_value.py).
+    state_value: StateValue | None = None
 
 
-def load_run(run_dir: Path, device: str | torch.device = "cpu") -> TrainedRun:
+def load_run(
+    run_dir: Path, device: str | torch.device = "cpu", state_value: bool = False
+) -> TrainedRun:
     """Rebuild the networks of `run_dir` from its last checkpoint, in eval mode on `device`
-    (any device: the checkpoint is read onto the CPU first, whichever device trained it)."""
+    (any device: the checkpoint is read onto the CPU first, whichever device trained it);
+    with `state_value`, also the V(s) that `stp train-value` trained for it (refused if
+    there is none)."""
     paths = RunPaths(Path(run_dir))
     config = read_config(paths.root)
     payload = load_checkpoint(paths.last)
@@ -154,6 +161,17 @@ def load_run(run_dir: Path, device: str | torch.device = "cpu") -> TrainedRun:
     )
     load_weights(networks, payload["networks"], paths)
     networks.to(resolve_device(device)).eval()
+    value = None
+    if state_value:
+        from stp.training.state_value import load_state_value  # it reads run directories too
+
+        value = load_state_value(paths.root, meta["data_fingerprint"])
+        if value is None:
+            raise CheckpointError(
+                f"{paths.root} has no state value V(s) to rank plans with; train one with "
+                f"`stp train-value {paths.root}`, or rank with the critic (--ranking critic)"
+            )
+        value.to(resolve_device(device))
     return TrainedRun(
         task=task,
         networks=networks,
@@ -164,6 +182,7 @@ def load_run(run_dir: Path, device: str | torch.device = "cpu") -> TrainedRun:
         step_conditioned=meta["step_conditioned"],
         min_trained_step=meta["min_trained_step"],
         plan_coordinates=PlanCoordinates.from_state_dict(payload.get("plan_coordinates")),
+        state_value=value,
     )
 
 

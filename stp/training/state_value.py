@@ -1,0 +1,194 @@
+"""Train a run's state value V(s) by TD(0), after the run: the optional fourth network.
+
+`stp train-value RUN_DIR` learns V(s) on the same data, normalisation, rewards and
+discount as the run's critic (its reward shift and terminal penalty included), by TD(0)
+against a slow target copy, as Diffusion Veteran learns the value it ranks locomotion
+plans with. `stp evaluate RUN_DIR --ranking state-value` then scores each candidate by
+the sum of V over its planned states (models/state_value.py). It is written to
+RUN_DIR/state_value.pt, atomically every `checkpoint_every` steps, and an interrupted
+training resumes from there when the same command is run again.
+"""
+
+from __future__ import annotations
+
+import copy
+import dataclasses
+import time
+from dataclasses import dataclass
+from pathlib import Path
+from typing import Any
+
+import numpy as np
+import torch
+from tqdm import tqdm
+
+from stp.atomic import atomic_write
+from stp.data.episodes import Episodes
+from stp.data.windows import Normalizer
+from stp.models.state_value import StateValue
+from stp.objectives.state_value import td_loss
+from stp.runs.checkpoint import CheckpointError, load_checkpoint
+from stp.runs.config import run_task
+from stp.runs.run_dir import RunPaths, read_config
+from stp.training.run_lock import run_lock
+from stp.training.state_value_config import StateValueConfig
+
+FILE_NAME = "state_value.pt"
+
+
+def state_value_path(run_dir: Path) -> Path:
+    return Path(run_dir) / FILE_NAME
+
+
+@dataclass
+class Transitions:
+    """(s, r, s', terminal) of every step that has a successor or ends in a terminal."""
+
+    states: torch.Tensor  # (N, obs_dim) every step's normalised state
+    rewards: torch.Tensor  # (N,) the critic's rewards (shift and terminal penalty added)
+    terminals: torch.Tensor  # (N,) bool
+    usable: torch.Tensor  # (U,) steps whose TD target is defined
+
+    @classmethod
+    def of(
+        cls,
+        episodes: Episodes,
+        normalizer: Normalizer,
+        reward_shift: float = 0.0,
+        terminal_penalty: float = 0.0,
+    ) -> Transitions:
+        last = np.zeros(episodes.num_transitions, dtype=bool)
+        last[episodes.starts + episodes.lengths - 1] = True
+        # A timed-out episode's last step has no next state in the file: it gives no target.
+        usable = np.flatnonzero(~last | episodes.terminals)
+        rewards = episodes.rewards.astype(np.float64) + reward_shift
+        rewards[episodes.terminals] += terminal_penalty
+        return cls(
+            states=normalizer.normalize(torch.from_numpy(episodes.observations)).float(),
+            rewards=torch.from_numpy(rewards).float(),
+            terminals=torch.from_numpy(episodes.terminals.astype(bool)),
+            usable=torch.from_numpy(usable),
+        )
+
+    def sample(self, batch_size: int, generator: torch.Generator) -> tuple[torch.Tensor, ...]:
+        pick = torch.randint(len(self.usable), (batch_size,), generator=generator)
+        i = self.usable[pick]
+        j = torch.clamp(i + 1, max=len(self.states) - 1)  # a terminal's s' is not used
+        return self.states[i], self.rewards[i], self.states[j], self.terminals[i]
+
+
+def train_state_value(run_dir: Path, config: StateValueConfig, progress: bool = True) -> Path:
+    """Train (or resume, or keep when done) RUN_DIR's V(s); returns state_value.pt's path."""
+    from stp.training.trainer import training_episodes  # the run's own data loading
+
+    run_dir = Path(run_dir)
+    paths = RunPaths(run_dir)
+    out = state_value_path(run_dir)
+    with run_lock(run_dir):
+        run_config = read_config(run_dir)
+        run = load_checkpoint(paths.last)
+        saved = read_state_value(out) if out.exists() else None
+        if saved is not None:
+            check_same_training(out, saved, config)
+            if saved["step"] >= config.steps:
+                return out
+        if not run_config.discount < 1.0:
+            raise ValueError(
+                f"{run_dir} was trained with discount {run_config.discount:g}; TD(0) needs a "
+                "discount below 1 (a run of this task ranks with its critic)"
+            )
+        task = run_task(run_config)
+        _, episodes = training_episodes(task, run_config.data)
+        normalizer = Normalizer.from_state_dict(run["normalizer"])
+        data = Transitions.of(episodes, normalizer, run_config.reward_shift, task.terminal_penalty)
+        torch.manual_seed(config.seed)
+        value = StateValue(data.states.shape[1], config.hidden, config.layers)
+        target = copy.deepcopy(value).requires_grad_(False)
+        optimizer = torch.optim.Adam(value.parameters(), lr=config.lr)
+        generator = torch.Generator().manual_seed(config.seed)
+        step, seconds = 0, 0.0
+        if saved is not None:
+            value.load_state_dict(saved["value"])
+            target.load_state_dict(saved["target"])
+            optimizer.load_state_dict(saved["optimizer"])
+            generator.set_state(saved["generator"])
+            step, seconds = saved["step"], saved["seconds"]
+        tick = time.perf_counter()
+        discount = run_config.discount
+        bar = tqdm(range(step, config.steps), initial=step, total=config.steps,
+                   desc=f"train V(s) {task.name}", disable=not progress)  # fmt: skip
+        for step in bar:
+            loss = td_loss(value, target, *data.sample(config.batch_size, generator), discount)
+            optimizer.zero_grad(set_to_none=True)
+            loss.backward()
+            optimizer.step()
+            with torch.no_grad():
+                for p, q in zip(value.parameters(), target.parameters(), strict=True):
+                    q.lerp_(p, 1.0 - config.target_decay)
+            done = step + 1
+            if done % 100 == 0:
+                bar.set_postfix(td=f"{loss.item():.3g}")
+            if done % config.checkpoint_every == 0 or done == config.steps:
+                payload = {
+                    "config": dataclasses.asdict(config),
+                    "step": done,
+                    "seconds": seconds + time.perf_counter() - tick,  # training time so far
+                    "obs_dim": data.states.shape[1],
+                    "run_data_fingerprint": run["meta"]["data_fingerprint"],
+                    "value": value.state_dict(),
+                    "target": target.state_dict(),
+                    "optimizer": optimizer.state_dict(),
+                    "generator": generator.get_state(),
+                }
+                atomic_write(out, lambda tmp, p=payload: torch.save(p, tmp))
+    return out
+
+
+def read_state_value(path: Path) -> dict[str, Any]:
+    try:
+        payload = torch.load(path, map_location="cpu", weights_only=True)
+    except Exception as error:  # truncated, foreign or unreadable
+        reason = (str(error).splitlines() or [type(error).__name__])[0]
+        raise CheckpointError(
+            f"{path}: not a readable state value ({reason}); delete it and run "
+            f"`stp train-value {path.parent}` again"
+        ) from None
+    if not isinstance(payload, dict) or "value" not in payload or "config" not in payload:
+        raise CheckpointError(
+            f"{path}: not an stp state value; delete it and run `stp train-value {path.parent}`"
+        )
+    return payload
+
+
+def check_same_training(path: Path, saved: dict[str, Any], config: StateValueConfig) -> None:
+    """A saved V is continued (or kept) only under the settings it was trained with."""
+    wanted = dataclasses.asdict(config)
+    differ = sorted(k for k in wanted if k != "steps" and saved["config"].get(k) != wanted[k])
+    if differ:
+        raise CheckpointError(
+            f"{path} was trained with other {', '.join(differ)}; pass the same options to "
+            "continue it, or delete it to train a new one"
+        )
+
+
+def load_state_value(run_dir: Path, data_fingerprint: str) -> StateValue | None:
+    """RUN_DIR's trained V(s) in eval mode, None if it has none; refused if unfinished or
+    trained on other data than the run's last checkpoint."""
+    path = state_value_path(run_dir)
+    if not path.exists():
+        return None
+    saved = read_state_value(path)
+    if saved["step"] < saved["config"]["steps"]:
+        raise CheckpointError(
+            f"{path} stopped at step {saved['step']} of {saved['config']['steps']}; run "
+            f"`stp train-value {run_dir}` again to finish it"
+        )
+    if saved["run_data_fingerprint"] != data_fingerprint:
+        raise CheckpointError(
+            f"{path} was trained for another version of this run's data; run "
+            f"`stp train-value {run_dir}` again after deleting it"
+        )
+    config = saved["config"]
+    value = StateValue(saved["obs_dim"], config["hidden"], config["layers"])
+    value.load_state_dict(saved["value"])
+    return value.eval()

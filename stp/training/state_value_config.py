@@ -1,0 +1,24 @@
+"""`stp train-value`'s settings, apart from its torch code: the CLI parses them without torch."""
+
+from __future__ import annotations
+
+from dataclasses import dataclass
+
+
+@dataclass
+class StateValueConfig:
+    steps: int = 50_000  # TD gradient steps (Diffusion Veteran: 1M)
+    batch_size: int = 256  # transitions per step
+    lr: float = 3e-4  # Adam learning rate
+    target_decay: float = 0.995  # the target copy moves (1 - decay) of the way each step
+    hidden: int = 256  # MLP width
+    layers: int = 3  # MLP hidden layers
+    seed: int = 0  # initial weights and batches
+    checkpoint_every: int = 5000  # steps between writes of state_value.pt
+
+    def __post_init__(self) -> None:
+        for name in ("steps", "batch_size", "hidden", "layers", "checkpoint_every"):
+            if getattr(self, name) < 1:
+                raise ValueError(f"invalid option: need --{name.replace('_', '-')} >= 1")
+        if not 0.0 < self.lr < 1.0 or not 0.0 <= self.target_decay < 1.0:
+            raise ValueError("invalid option: need --lr in (0, 1) and --target-decay in [0, 1)")

@@ -1,0 +1,143 @@
+"""The state value V(s): its TD target, transitions, training, resume, refusals, ranking."""
+
+from __future__ import annotations
+
+import dataclasses
+import shutil
+from pathlib import Path
+
+import numpy as np
+import pytest
+import torch
+from torch import nn
+
+from stp.data.episodes import Episodes
+from stp.data.windows import Normalizer
+from stp.models.state_value import PlannedStatesValue, StateValue
+from stp.objectives.state_value import td_loss
+from stp.planning.config import PlannerConfig
+from stp.planning.planner import STPPlanner
+from stp.runs.checkpoint import CheckpointError
+from stp.runs.run_dir import load_run
+from stp.training.state_value import (
+    Transitions,
+    read_state_value,
+    state_value_path,
+    train_state_value,
+)
+from stp.training.state_value_config import StateValueConfig
+from stp.training.trainer import train
+
+TINY = StateValueConfig(steps=20, batch_size=16, hidden=16, layers=1, checkpoint_every=10)
+
+
+class Constant(nn.Module):
+    def __init__(self, value: float):
+        super().__init__()
+        self.value = value
+
+    def forward(self, states):
+        return torch.full(states.shape[:-1], self.value)
+
+
+def test_td_target_bootstraps_except_after_a_terminal():
+    states = torch.zeros(2, 3)
+    rewards = torch.tensor([1.0, 1.0])
+    terminals = torch.tensor([False, True])
+    # V = 0 against targets 1 + 0.5 * 4 = 3 and 1 (no bootstrap): mean of 9 and 1.
+    loss = td_loss(Constant(0.0), Constant(4.0), states, rewards, states, terminals, 0.5)
+    assert loss.item() == pytest.approx(5.0)
+
+
+def test_transitions_skip_timed_out_ends_and_keep_terminals():
+    # Two episodes: 3 steps timed out, 2 steps ending in a terminal (penalty -100).
+    episodes = Episodes(
+        observations=np.arange(10, dtype=np.float32).reshape(5, 2),
+        actions=np.zeros((5, 1), np.float32),
+        rewards=np.ones(5, np.float32),
+        terminals=np.array([False, False, False, False, True]),
+        starts=np.array([0, 3]),
+        lengths=np.array([3, 2]),
+    )
+    identity = Normalizer(np.zeros(2, np.float32), np.ones(2, np.float32))
+    data = Transitions.of(episodes, identity, reward_shift=-1.0, terminal_penalty=-100.0)
+    assert data.usable.tolist() == [0, 1, 3, 4]  # step 2 (timed out) has no successor
+    assert data.rewards.tolist() == [0.0, 0.0, 0.0, 0.0, -100.0]
+    states, rewards, next_states, terminals = data.sample(64, torch.Generator().manual_seed(0))
+    following = states[~terminals] + 2  # each row's observation is the previous one's + 2
+    assert torch.equal(next_states[~terminals], following)
+    assert set(rewards[terminals].tolist()) <= {-100.0}
+
+
+def test_planned_states_value_leaves_the_current_state_out():
+    value = StateValue(3, hidden=8, layers=1)
+    plans = torch.randn(5, 4, 3)
+    moved = plans.clone()
+    moved[:, 0] += 10.0  # s_k is every candidate's: it must not change the ranking
+    score = PlannedStatesValue(value)
+    assert torch.allclose(score(plans), score(moved))
+    assert torch.allclose(score(plans), value(plans[:, 1:]).sum(dim=1))
+
+
+def test_config_refuses_nonsense():
+    with pytest.raises(ValueError, match="--steps >= 1"):
+        StateValueConfig(steps=0)
+    with pytest.raises(ValueError, match="--target-decay"):
+        StateValueConfig(target_decay=1.0)
+
+
+@pytest.fixture
+def discounted_run(tiny_config, tmp_path: Path) -> Path:
+    """The tiny maze run with a discount below 1 (the maze's own is 1, which TD refuses)."""
+    config = dataclasses.replace(tiny_config, discount=0.9, run_dir=tmp_path / "discounted")
+    return train(config, progress=False)
+
+
+def test_trains_resumes_bitwise_and_ranks_plans(discounted_run: Path, tmp_path: Path):
+    straight = tmp_path / "straight"
+    shutil.copytree(discounted_run, straight)
+    train_state_value(straight, TINY, progress=False)
+    # Stopped after 10 steps, then continued to 20: the same weights as 20 in one go.
+    half = dataclasses.replace(TINY, steps=10)
+    train_state_value(discounted_run, half, progress=False)
+    assert read_state_value(state_value_path(discounted_run))["step"] == 10
+    train_state_value(discounted_run, TINY, progress=False)
+    resumed = read_state_value(state_value_path(discounted_run))
+    once = read_state_value(state_value_path(straight))
+    assert resumed["step"] == once["step"] == 20
+    for key, weight in once["value"].items():
+        assert torch.equal(weight, resumed["value"][key]), key
+
+    run = load_run(discounted_run, state_value=True)
+    assert run.state_value is not None
+    space = run.task.make_env().action_space
+    config = PlannerConfig(ranking="state-value", candidates=4, feasibility=False)
+    planner = STPPlanner(run, config, space.low, space.high)
+    observations = np.zeros((2, len(run.normalizer.mean)), np.float32)
+    step = planner.act(observations)
+    with torch.no_grad():
+        normalised = run.normalizer.normalize(step.candidate_plans)
+        expected = run.state_value(normalised[:, :, 1:]).sum(dim=-1)
+    assert torch.allclose(step.candidate_scores, expected, atol=1e-5)
+    assert planner.config.label().endswith("-sv-nofea")
+
+
+def test_refusals_name_the_file_and_the_fix(discounted_run: Path, tiny_run: Path):
+    with pytest.raises(CheckpointError, match="stp train-value"):
+        load_run(discounted_run, state_value=True)  # none trained yet
+    with pytest.raises(ValueError, match="discount below 1"):
+        train_state_value(tiny_run, TINY, progress=False)  # the maze's gamma = 1
+    train_state_value(discounted_run, dataclasses.replace(TINY, steps=10), progress=False)
+    path = state_value_path(discounted_run)
+    payload = torch.load(path, weights_only=True)
+    payload["config"]["steps"] = 20  # as if killed at step 10 of 20
+    torch.save(payload, path)
+    with pytest.raises(CheckpointError, match="stopped at step 10 of 20"):
+        load_run(discounted_run, state_value=True)
+    with pytest.raises(CheckpointError, match="other lr"):
+        train_state_value(discounted_run, dataclasses.replace(TINY, lr=1e-3), progress=False)
+    path.write_bytes(b"not a checkpoint")
+    with pytest.raises(CheckpointError, match=f"{path}: not a readable state value"):
+        load_run(discounted_run, state_value=True)
+    # Ranking with the critic never reads the file.
+    assert load_run(discounted_run).state_value is None
