@@ -1,4 +1,5 @@
-"""L_V: TD(0) regression of V(s) on r + gamma V_target(s'), no bootstrap past a terminal."""
+"""L_V: TD(0) regression of V(s) on r + gamma V_target(s'), no bootstrap past a terminal;
+expectile regression for tau != 0.5 (tau = 0.5 is half the squared error: the mean)."""
 
 from __future__ import annotations
 
@@ -15,10 +16,17 @@ def td_loss(
     next_states: torch.Tensor,
     terminals: torch.Tensor,
     discount: float,
+    expectile: float = 0.5,
 ) -> torch.Tensor:
     """states, next_states (B, obs_dim), rewards (B,), terminals (B,) bool -> mean squared
-    TD error against the (slow-moving) target network's bootstrap."""
+    TD error against the (slow-moving) target network's bootstrap, each error weighted
+    tau where V is below the target and 1 - tau where above, times 2 (so tau = 0.5 is the
+    plain mean squared error)."""
     with torch.no_grad():
         bootstrap = target(next_states) * (~terminals).to(rewards.dtype)
         goal = rewards + discount * bootstrap
-    return F.mse_loss(value(states), goal)
+    error = goal - value(states)
+    if expectile == 0.5:
+        return F.mse_loss(error, torch.zeros_like(error))
+    weight = torch.where(error > 0, expectile, 1.0 - expectile)
+    return 2.0 * (weight * error.square()).mean()

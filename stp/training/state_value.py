@@ -118,7 +118,8 @@ def train_state_value(run_dir: Path, config: StateValueConfig, progress: bool = 
         bar = tqdm(range(step, config.steps), initial=step, total=config.steps,
                    desc=f"train V(s) {task.name}", disable=not progress)  # fmt: skip
         for step in bar:
-            loss = td_loss(value, target, *data.sample(config.batch_size, generator), discount)
+            batch = data.sample(config.batch_size, generator)
+            loss = td_loss(value, target, *batch, discount, config.expectile)
             optimizer.zero_grad(set_to_none=True)
             loss.backward()
             optimizer.step()

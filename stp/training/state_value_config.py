@@ -11,6 +11,10 @@ class StateValueConfig:
     batch_size: int = 256  # transitions per step
     lr: float = 3e-4  # Adam learning rate
     target_decay: float = 0.995  # the target copy moves (1 - decay) of the way each step
+    # tau of the expectile regression on the TD target: 0.5 is the mean (plain TD(0), the
+    # behaviour's value, Diffusion Veteran's); above it V leans to the better outcomes
+    # seen from similar states, towards the best the data does from there (IQL's idea).
+    expectile: float = 0.5
     hidden: int = 256  # MLP width
     layers: int = 3  # MLP hidden layers
     seed: int = 0  # initial weights and batches
@@ -22,3 +26,5 @@ class StateValueConfig:
                 raise ValueError(f"invalid option: need --{name.replace('_', '-')} >= 1")
         if not 0.0 < self.lr < 1.0 or not 0.0 <= self.target_decay < 1.0:
             raise ValueError("invalid option: need --lr in (0, 1) and --target-decay in [0, 1)")
+        if not 0.0 < self.expectile < 1.0:
+            raise ValueError("invalid option: need --expectile in (0, 1)")

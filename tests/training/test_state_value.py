@@ -49,6 +49,19 @@ def test_td_target_bootstraps_except_after_a_terminal():
     assert loss.item() == pytest.approx(5.0)
 
 
+def test_expectile_weights_errors_by_their_sign():
+    states, terminals = torch.zeros(2, 3), torch.tensor([True, True])  # targets: the rewards
+    zero = Constant(0.0)
+
+    def loss(rewards: list[float], tau: float) -> float:
+        rewards_t = torch.tensor(rewards)
+        return td_loss(zero, zero, states, rewards_t, states, terminals, 0.9, tau).item()
+
+    assert loss([1.0, 1.0], 0.9) == pytest.approx(1.8)  # V below its targets: weight tau
+    assert loss([-1.0, -1.0], 0.9) == pytest.approx(0.2)  # above them: 1 - tau
+    assert loss([1.0, -1.0], 0.5) == pytest.approx(1.0)  # tau = 0.5: the squared error
+
+
 def test_transitions_skip_timed_out_ends_and_keep_terminals():
     # Two episodes: 3 steps timed out, 2 steps ending in a terminal (penalty -100).
     episodes = Episodes(
@@ -84,6 +97,8 @@ def test_config_refuses_nonsense():
         StateValueConfig(steps=0)
     with pytest.raises(ValueError, match="--target-decay"):
         StateValueConfig(target_decay=1.0)
+    with pytest.raises(ValueError, match="--expectile"):
+        StateValueConfig(expectile=1.0)
 
 
 @pytest.fixture
