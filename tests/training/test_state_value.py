@@ -149,6 +149,12 @@ def test_refusals_name_the_file_and_the_fix(discounted_run: Path, tiny_run: Path
     torch.save(payload, path)
     with pytest.raises(CheckpointError, match="stopped at step 10 of 20"):
         load_run(discounted_run, state_value=True)
+    del payload["config"]["expectile"]  # a file from before the setting: its default
+    payload["config"]["steps"] = 10
+    torch.save(payload, path)
+    train_state_value(discounted_run, dataclasses.replace(TINY, steps=10), progress=False)
+    with pytest.raises(CheckpointError, match="other expectile"):
+        train_state_value(discounted_run, dataclasses.replace(TINY, expectile=0.9), progress=False)
     with pytest.raises(CheckpointError, match="other lr"):
         train_state_value(discounted_run, dataclasses.replace(TINY, lr=1e-3), progress=False)
     path.write_bytes(b"not a checkpoint")
