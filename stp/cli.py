@@ -228,7 +228,8 @@ def run_command(
     """The main job: generate data if absent, train, evaluate, print the score table.
 
     It evaluates 50 episodes by default so that it finishes in minutes on a CPU; pass
-    --evaluation.episodes 150 for the paper's protocol. An interrupted run resumes.
+    --evaluation.episodes 150 for the paper's protocol. An interrupted run resumes. With
+    --planner.ranking state-value it trains the run's V(s) (`stp train-value`) too.
     --device applies to training and evaluation alike.
     """
     from stp.data.generation import generate_if_missing
@@ -257,6 +258,10 @@ def run_command(
         generate_if_missing(get_task(config.task), data.num_transitions, data.seed, data.data_dir)
     generated = time.perf_counter()
     run_dir = train(config, resume=resume, device=runtime.device, bf16=runtime.bf16)
+    if planner.ranking == "state-value":  # its V(s) first, at `stp train-value`'s defaults
+        from stp.training.state_value import train_state_value
+
+        train_state_value(run_dir, StateValueConfig())
     trained = time.perf_counter()
     out = _evaluate(run_dir, planner, evaluation, runtime.device)
     done = time.perf_counter()

@@ -93,8 +93,8 @@ def test_cli_train_and_evaluate(tiny_config: TrainConfig, capsys):
 
 
 def test_locomotion_train_then_evaluate(tiny_hopper, tiny_config: TrainConfig, monkeypatch, capsys):
-    """hopper-medium end to end: H = 4, M = 1 from the registry, no feasibility term; then
-    the inverse dynamics diagnostic follows the data."""
+    """hopper-medium end to end: H = 4, M = 1 from the registry, no feasibility term; ranked
+    by V(s) after `stp train-value`; then the inverse dynamics diagnostic follows the data."""
     config = dataclasses.replace(
         tiny_config,
         task="hopper-medium",
@@ -113,6 +113,12 @@ def test_locomotion_train_then_evaluate(tiny_hopper, tiny_config: TrainConfig, m
     assert not out.with_suffix(".png").exists()  # pictures are drawn for mazes only
     returns = np.array(json.loads(out.read_text())["returns"])
     assert np.isclose(summary.score_mean, (100 * (returns + 20.272305) / 3254.572305).mean())
+    # The same run ranked by a TD-learnt V(s), trained by the CLI (hopper's falls included).
+    main(["train-value", str(run_dir), "--steps", "20", "--batch-size", "8", "--hidden", "16"])
+    assert "state value:" in capsys.readouterr().out
+    planner = PlannerConfig(candidates=4, ranking="state-value")
+    _, out = evaluate_run(run_dir, planner, episodes=2, parallel=2, progress=False)
+    assert out.name == "K3-C4-warm-shift-top10-sv-fea5-step30-n2-seed0.json"
 
     # diagnostics/inverse_dynamics.py from data states: replaying the data's actions earns
     # the data's rewards and ends on its states (the simulator restarts where the data was).
