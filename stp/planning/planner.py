@@ -88,8 +88,8 @@ class STPPlanner:
         if config.ranking == "state-value":
             if run.state_value is None:
                 raise ValueError(
-                    "--ranking state-value needs the run's V(s): load the run with "
-                    "load_run(..., state_value=True) after `stp train-value RUN_DIR`"
+                    "ranking='state-value' needs the run's V(s): train it with `stp "
+                    "train-value RUN_DIR`, then load the run with load_run(..., state_value=True)"
                 )
             self.score: torch.nn.Module = PlannedStatesValue(run.state_value)
         else:

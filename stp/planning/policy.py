@@ -113,7 +113,7 @@ def load_policy(
     the run's task environment.
     """
     config = PlannerConfig(sampling_steps=sampling_steps, candidates=candidates, **planner_options)
-    run = load_run(Path(run_dir), device)
+    run = load_run(Path(run_dir), device, state_value=config.ranking == "state-value")
     if action_low is None or action_high is None:
         env = run.task.make_env()
         space = env.action_space

@@ -11,6 +11,7 @@ import pytest
 import torch
 from torch import nn
 
+import stp
 from stp.data.episodes import Episodes
 from stp.data.windows import Normalizer
 from stp.models.state_value import PlannedStatesValue, StateValue
@@ -135,6 +136,9 @@ def test_trains_resumes_bitwise_and_ranks_plans(discounted_run: Path, tmp_path: 
         expected = run.state_value(normalised[:, :, 1:]).sum(dim=-1)
     assert torch.allclose(step.candidate_scores, expected, atol=1e-5)
     assert planner.config.label().endswith("-sv-nofea")
+    policy = stp.load_policy(discounted_run, candidates=4, ranking="state-value")
+    policy.reset()
+    assert policy.act(observations[0]).shape == space.shape
 
 
 def test_refusals_name_the_file_and_the_fix(discounted_run: Path, tiny_run: Path):
