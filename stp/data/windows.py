@@ -138,6 +138,15 @@ class ReturnScaler:
         return cls(float(state["low"]), float(state["high"]))
 
 
+def critic_rewards(
+    episodes: Episodes, reward_shift: float = 0.0, terminal_penalty: float = 0.0
+) -> np.ndarray:
+    """(N,) the rewards the critics learn from: shifted, and penalised on terminal steps."""
+    rewards = episodes.rewards.astype(np.float64) + reward_shift
+    rewards[episodes.terminals] += terminal_penalty
+    return rewards
+
+
 def returns_to_go(
     episodes: Episodes,
     discount: float,
@@ -159,8 +168,7 @@ def returns_to_go(
     if timeout_tail not in ("none", "mean"):
         raise ValueError(f"timeout_tail must be 'none' or 'mean', got {timeout_tail!r}")
     rtg = np.zeros(episodes.num_transitions, dtype=np.float64)
-    rewards = episodes.rewards.astype(np.float64) + reward_shift
-    rewards[episodes.terminals] += terminal_penalty
+    rewards = critic_rewards(episodes, reward_shift, terminal_penalty)
     for start, length in zip(episodes.starts, episodes.lengths, strict=False):
         end = start + length
         tail = 0.0

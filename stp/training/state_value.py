@@ -24,7 +24,7 @@ from tqdm import tqdm
 
 from stp.atomic import atomic_write
 from stp.data.episodes import Episodes
-from stp.data.windows import Normalizer
+from stp.data.windows import Normalizer, critic_rewards
 from stp.models.state_value import StateValue
 from stp.objectives.state_value import td_loss
 from stp.runs.checkpoint import CheckpointError, load_checkpoint
@@ -61,8 +61,7 @@ class Transitions:
         last[episodes.starts + episodes.lengths - 1] = True
         # A timed-out episode's last step has no next state in the file: it gives no target.
         usable = np.flatnonzero(~last | episodes.terminals)
-        rewards = episodes.rewards.astype(np.float64) + reward_shift
-        rewards[episodes.terminals] += terminal_penalty
+        rewards = critic_rewards(episodes, reward_shift, terminal_penalty)
         return cls(
             states=normalizer.normalize(torch.from_numpy(episodes.observations)).float(),
             rewards=torch.from_numpy(rewards).float(),
