@@ -161,11 +161,13 @@ def read_state_value(path: Path) -> dict[str, Any]:
 
 
 def check_same_training(path: Path, saved: dict[str, Any], config: StateValueConfig) -> None:
-    """A saved V is continued (or kept) only under the settings it was trained with."""
+    """A saved V is continued (or kept) only under the settings it was trained with (its
+    length and how often it is written may change)."""
     wanted, default = dataclasses.asdict(config), dataclasses.asdict(StateValueConfig())
     # A setting the file does not name was added later: it was trained at its default.
     had = {k: saved["config"].get(k, default[k]) for k in wanted}
-    differ = sorted(k for k in wanted if k != "steps" and had[k] != wanted[k])
+    free = ("steps", "checkpoint_every")
+    differ = sorted(k for k in wanted if k not in free and had[k] != wanted[k])
     if differ:
         raise CheckpointError(
             f"{path} was trained with other {', '.join(differ)}; pass the same options to "
