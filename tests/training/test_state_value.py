@@ -158,8 +158,8 @@ def test_refusals_name_the_file_and_the_fix(discounted_run: Path, tiny_run: Path
     torch.save(payload, path)
     train_state_value(discounted_run, dataclasses.replace(TINY, steps=10), progress=False)
     # How often it writes is not what it is: kept, not refused.
-    rarely = dataclasses.replace(TINY, steps=10, checkpoint_every=3)
-    train_state_value(discounted_run, rarely, progress=False)
+    more_often = dataclasses.replace(TINY, steps=10, checkpoint_every=3)
+    train_state_value(discounted_run, more_often, progress=False)
     with pytest.raises(CheckpointError, match="other expectile"):
         train_state_value(discounted_run, dataclasses.replace(TINY, expectile=0.9), progress=False)
     with pytest.raises(CheckpointError, match="other lr"):
