@@ -19,9 +19,10 @@ from stp.objectives.config import ShortcutObjectiveConfig
 from stp.planning.config import PlannerConfig
 from stp.runs.config import RunConfig, TrainConfig, resolve_config
 from stp.runs.run_dir import RunPaths, read_config, trained_step
+from stp.runs.state_value_file import read_state_value
 from stp.tasks import get_task
 from stp.training.resuming import resumes
-from stp.training.state_value import read_state_value, train_state_value
+from stp.training.state_value import train_state_value
 from stp.training.state_value_config import StateValueConfig
 from stp.training.trainer import train
 

@@ -23,6 +23,7 @@ from stp.runs.config import (
     config_to_dict,
     run_task,
 )
+from stp.runs.state_value_file import load_state_value
 from stp.tasks import TaskSpec
 
 
@@ -163,8 +164,6 @@ def load_run(
     networks.to(resolve_device(device)).eval()
     value = None
     if state_value:
-        from stp.training.state_value import load_state_value  # it reads run directories too
-
         value = load_state_value(paths.root, meta["data_fingerprint"])
         if value is None:
             raise CheckpointError(

@@ -30,14 +30,9 @@ from stp.objectives.state_value import td_loss
 from stp.runs.checkpoint import CheckpointError, load_checkpoint
 from stp.runs.config import run_task
 from stp.runs.run_dir import RunPaths, read_config
+from stp.runs.state_value_file import read_state_value, state_value_path
 from stp.training.run_lock import run_lock
 from stp.training.state_value_config import StateValueConfig
-
-FILE_NAME = "state_value.pt"
-
-
-def state_value_path(run_dir: Path) -> Path:
-    return Path(run_dir) / FILE_NAME
 
 
 @dataclass
@@ -144,22 +139,6 @@ def train_state_value(run_dir: Path, config: StateValueConfig, progress: bool = 
     return out
 
 
-def read_state_value(path: Path) -> dict[str, Any]:
-    try:
-        payload = torch.load(path, map_location="cpu", weights_only=True)
-    except Exception as error:  # truncated, foreign or unreadable
-        reason = (str(error).splitlines() or [type(error).__name__])[0]
-        raise CheckpointError(
-            f"{path}: not a readable state value ({reason}); delete it and run "
-            f"`stp train-value {path.parent}` again"
-        ) from None
-    if not isinstance(payload, dict) or "value" not in payload or "config" not in payload:
-        raise CheckpointError(
-            f"{path}: not an stp state value; delete it and run `stp train-value {path.parent}`"
-        )
-    return payload
-
-
 def check_same_training(path: Path, saved: dict[str, Any], config: StateValueConfig) -> None:
     """A saved V is continued (or kept) only under the settings it was trained with (its
     length and how often it is written may change)."""
@@ -173,26 +152,3 @@ def check_same_training(path: Path, saved: dict[str, Any], config: StateValueCon
             f"{path} was trained with other {', '.join(differ)}; pass the same options to "
             "continue it, or delete it to train a new one"
         )
-
-
-def load_state_value(run_dir: Path, data_fingerprint: str) -> StateValue | None:
-    """RUN_DIR's trained V(s) in eval mode, None if it has none; refused if unfinished or
-    trained on other data than the run's last checkpoint."""
-    path = state_value_path(run_dir)
-    if not path.exists():
-        return None
-    saved = read_state_value(path)
-    if saved["step"] < saved["config"]["steps"]:
-        raise CheckpointError(
-            f"{path} stopped at step {saved['step']} of {saved['config']['steps']}; run "
-            f"`stp train-value {run_dir}` again to finish it"
-        )
-    if saved["run_data_fingerprint"] != data_fingerprint:
-        raise CheckpointError(
-            f"{path} was trained for another version of this run's data; run "
-            f"`stp train-value {run_dir}` again after deleting it"
-        )
-    config = saved["config"]
-    value = StateValue(saved["obs_dim"], config["hidden"], config["layers"])
-    value.load_state_dict(saved["value"])
-    return value.eval()

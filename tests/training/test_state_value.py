@@ -20,12 +20,8 @@ from stp.planning.config import PlannerConfig
 from stp.planning.planner import STPPlanner
 from stp.runs.checkpoint import CheckpointError
 from stp.runs.run_dir import load_run
-from stp.training.state_value import (
-    Transitions,
-    read_state_value,
-    state_value_path,
-    train_state_value,
-)
+from stp.runs.state_value_file import read_state_value, state_value_path
+from stp.training.state_value import Transitions, train_state_value
 from stp.training.state_value_config import StateValueConfig
 from stp.training.trainer import train
 
