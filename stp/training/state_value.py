@@ -80,12 +80,12 @@ def train_state_value(run_dir: Path, config: StateValueConfig, progress: bool = 
     out = state_value_path(run_dir)
     with run_lock(run_dir):
         run_config = read_config(run_dir)
-        run = load_checkpoint(paths.last)
         saved = read_state_value(out) if out.exists() else None
         if saved is not None:
             check_same_training(out, saved, config)
             if saved["step"] >= config.steps:
                 return out
+        run = load_checkpoint(paths.last)  # its normaliser and data fingerprint
         if not run_config.discount < 1.0:
             raise ValueError(
                 f"{run_dir} was trained with discount {run_config.discount:g}; TD(0) needs a "
