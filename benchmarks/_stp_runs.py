@@ -19,7 +19,7 @@ from stp.objectives.config import ShortcutObjectiveConfig
 from stp.planning.config import PlannerConfig
 from stp.runs.config import RunConfig, TrainConfig, resolve_config
 from stp.runs.run_dir import RunPaths, read_config, trained_step
-from stp.runs.state_value_file import read_state_value
+from stp.runs.state_value_file import read_state_value, state_value_settings
 from stp.tasks import get_task
 from stp.training.resuming import resumes
 from stp.training.state_value import train_state_value
@@ -79,21 +79,25 @@ def evaluated(
     run_dir: Path, planner: PlannerConfig, episodes: int, seed: int = 0, device: str = "cpu"
 ) -> dict:
     """The run's evaluation JSON for these settings, computed only if not there yet (or,
-    on Maze2D, if it was made under PointMaze's start rule rather than D4RL's), with the
-    run's training time and DiT sizes."""
+    on Maze2D, if it was made under PointMaze's start rule rather than D4RL's, or, ranked
+    by a state value, if another V ranked it), with the run's training time and DiT sizes."""
     config = read_config(run_dir)
     task = get_task(config.task)
     planner = planner.resolve(task)
     cached = RunPaths(run_dir).evaluation(planner.label(), trained_step(run_dir), episodes, seed)
     cached.parent.mkdir(parents=True, exist_ok=True)
-    extra_seconds = 0.0
+    extra_seconds, value_settings = 0.0, None
     if planner.ranking == "state-value":  # V(s) first, with stp train-value's defaults
         value = read_state_value(train_state_value(run_dir, StateValueConfig(), progress=False))
-        extra_seconds = value["seconds"]
+        extra_seconds, value_settings = value["seconds"], state_value_settings(value)
     # Two sweeps wanting the same evaluation: the second waits and reads the first's.
     with FileLock(str(cached.with_suffix(".lock"))):
         result = json.loads(cached.read_text()) if cached.exists() else None
-        if result is None or (task.domain == "maze2d" and result.get("starts") != MAZE2D_STARTS):
+        if (
+            result is None
+            or (task.domain == "maze2d" and result.get("starts") != MAZE2D_STARTS)
+            or result.get("state_value") != value_settings  # ranked by another V
+        ):
             evaluate_run(
                 run_dir, planner, episodes=episodes, seed=seed, progress=False, device=device
             )

@@ -376,3 +376,29 @@ def test_a_second_sweep_waits_for_an_evaluation_in_progress_and_reads_it(
         cached.write_text(json.dumps({"score_mean": 12.5, "starts": "d4rl"}))
     second.join(timeout=10)
     assert not calls and results[0]["score_mean"] == 12.5
+
+
+def test_a_cached_state_value_evaluation_is_redone_when_another_v_ranks(
+    tiny_run: Path, monkeypatch: pytest.MonkeyPatch
+):
+    import _stp_runs
+
+    from stp.runs.run_dir import RunPaths, trained_step
+
+    trained = {"config": {"steps": 20, "expectile": 0.5, "checkpoint_every": 10}, "step": 20}
+    monkeypatch.setattr(_stp_runs, "train_state_value", lambda *a, **k: Path("v.pt"))
+    monkeypatch.setattr(_stp_runs, "read_state_value", lambda path: {**trained, "seconds": 3.0})
+    calls = []
+    monkeypatch.setattr(_stp_runs, "evaluate_run", lambda *a, **k: calls.append(a))
+    task = sweeps.get_task("maze2d-umaze")
+    planner = sweeps.PlannerConfig(ranking="state-value").resolve(task)
+    cached = RunPaths(tiny_run).evaluation(planner.label(), trained_step(tiny_run), 3, 7)
+    cached.parent.mkdir(parents=True, exist_ok=True)
+    same = {"steps": 20, "expectile": 0.5, "trained_steps": 20}
+    cached.write_text(json.dumps({"score_mean": 1.0, "starts": "d4rl", "state_value": same}))
+    assert _stp_runs.evaluated(tiny_run, planner, 3, 7)["score_mean"] == 1.0
+    assert not calls  # ranked by this V: reused
+    other = {**same, "trained_steps": 10}  # a V trained to fewer steps made the cached score
+    cached.write_text(json.dumps({"score_mean": 1.0, "starts": "d4rl", "state_value": other}))
+    _stp_runs.evaluated(tiny_run, planner, 3, 7)
+    assert len(calls) == 1

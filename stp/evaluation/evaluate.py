@@ -106,6 +106,8 @@ def evaluate_run(
         "protocol": D4RL_PROTOCOL,
         **({"sticky_protocol": STICKY_PROTOCOL} if summary.sticky_score_mean is not None else {}),
         "planner": dataclasses.asdict(planner),
+        # The V(s) that ranked the plans, when --ranking state-value did.
+        **({"state_value": run.state_value_settings} if run.state_value_settings else {}),
         "train_step": run.step,
         "seed": seed,
         **({"starts": MAZE2D_STARTS} if run.task.domain == "maze2d" else {}),

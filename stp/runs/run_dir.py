@@ -7,6 +7,7 @@ import contextlib
 import json
 from dataclasses import dataclass, field
 from pathlib import Path
+from typing import Any
 
 import torch
 
@@ -138,6 +139,8 @@ class TrainedRun:
     plan_coordinates: PlanCoordinates = field(default_factory=PlanCoordinates)
     # V(s), when `stp train-value` has trained one (training/state_value.py).
     state_value: StateValue | None = None
+    # V's settings and trained steps (state_value_file.state_value_settings), when loaded.
+    state_value_settings: dict[str, Any] | None = None
 
 
 def load_run(
@@ -162,14 +165,15 @@ def load_run(
     )
     load_weights(networks, payload["networks"], paths)
     networks.to(resolve_device(device)).eval()
-    value = None
+    value, value_settings = None, None
     if state_value:
-        value = load_state_value(paths.root, meta["data_fingerprint"])
-        if value is None:
+        loaded = load_state_value(paths.root, meta["data_fingerprint"])
+        if loaded is None:
             raise CheckpointError(
                 f"{paths.root} has no state value V(s) to rank plans with; train one with "
                 f"`stp train-value {paths.root}`, or rank with the critic (--ranking critic)"
             )
+        value, value_settings = loaded
         value.to(resolve_device(device))
     return TrainedRun(
         task=task,
@@ -182,6 +186,7 @@ def load_run(
         min_trained_step=meta["min_trained_step"],
         plan_coordinates=PlanCoordinates.from_state_dict(payload.get("plan_coordinates")),
         state_value=value,
+        state_value_settings=value_settings,
     )
 
 

@@ -34,9 +34,19 @@ def read_state_value(path: Path) -> dict[str, Any]:
     return payload
 
 
-def load_state_value(run_dir: Path, data_fingerprint: str) -> StateValue | None:
-    """RUN_DIR's trained V(s) in eval mode, None if it has none; refused if unfinished or
-    trained on other data than the run's last checkpoint."""
+def state_value_settings(saved: dict[str, Any]) -> dict[str, Any]:
+    """What identifies a trained V: its settings and the steps it took (how often it was
+    written does not change it). Evaluations it ranked record this, so a V trained again
+    under other settings is never mistaken for the one that made a score."""
+    settings = {k: v for k, v in saved["config"].items() if k != "checkpoint_every"}
+    return {**settings, "trained_steps": saved["step"]}
+
+
+def load_state_value(
+    run_dir: Path, data_fingerprint: str
+) -> tuple[StateValue, dict[str, Any]] | None:
+    """RUN_DIR's trained V(s) in eval mode and its `state_value_settings`, None if it has
+    none; refused if unfinished or trained on other data than the run's last checkpoint."""
     path = state_value_path(run_dir)
     if not path.exists():
         return None
@@ -54,4 +64,4 @@ def load_state_value(run_dir: Path, data_fingerprint: str) -> StateValue | None:
     config = saved["config"]
     value = StateValue(saved["obs_dim"], config["hidden"], config["layers"])
     value.load_state_dict(saved["value"])
-    return value.eval()
+    return value.eval(), state_value_settings(saved)

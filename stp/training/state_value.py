@@ -78,6 +78,8 @@ def train_state_value(run_dir: Path, config: StateValueConfig, progress: bool = 
     run_dir = Path(run_dir)
     paths = RunPaths(run_dir)
     out = state_value_path(run_dir)
+    if finished(out, config):  # kept without the lock: a run still training can use it
+        return out
     with run_lock(run_dir):
         run_config = read_config(run_dir)
         saved = read_state_value(out) if out.exists() else None
@@ -137,6 +139,16 @@ def train_state_value(run_dir: Path, config: StateValueConfig, progress: bool = 
                 }
                 atomic_write(out, lambda tmp, p=payload: torch.save(p, tmp))
     return out
+
+
+def finished(path: Path, config: StateValueConfig) -> bool:
+    """Whether `path` holds a V trained for `config` to its length (written atomically,
+    so it can be read while another process trains)."""
+    if not path.exists():
+        return False
+    saved = read_state_value(path)
+    check_same_training(path, saved, config)
+    return saved["step"] >= config.steps
 
 
 def check_same_training(path: Path, saved: dict[str, Any], config: StateValueConfig) -> None:

@@ -3,6 +3,7 @@
 from __future__ import annotations
 
 import dataclasses
+import json
 import shutil
 from pathlib import Path
 
@@ -21,6 +22,7 @@ from stp.planning.planner import STPPlanner
 from stp.runs.checkpoint import CheckpointError
 from stp.runs.run_dir import load_run
 from stp.runs.state_value_file import read_state_value, state_value_path
+from stp.training.run_lock import RunDirectoryError, run_lock
 from stp.training.state_value import Transitions, train_state_value
 from stp.training.state_value_config import StateValueConfig
 from stp.training.trainer import train
@@ -165,3 +167,24 @@ def test_refusals_name_the_file_and_the_fix(discounted_run: Path, tiny_run: Path
         load_run(discounted_run, state_value=True)
     # Ranking with the critic never reads the file.
     assert load_run(discounted_run).state_value is None
+
+
+def test_a_finished_value_is_kept_while_the_run_is_locked(discounted_run: Path):
+    out = train_state_value(discounted_run, TINY, progress=False)
+    with run_lock(discounted_run):  # another process training or evaluating the run
+        assert train_state_value(discounted_run, TINY, progress=False) == out
+        with pytest.raises(RunDirectoryError, match="another stp process"):
+            train_state_value(discounted_run, dataclasses.replace(TINY, steps=30), progress=False)
+
+
+def test_an_evaluation_records_the_value_that_ranked_it(discounted_run: Path):
+    from stp.evaluation.evaluate import evaluate_run
+
+    train_state_value(discounted_run, TINY, progress=False)
+    planner = PlannerConfig(ranking="state-value", candidates=2, feasibility=False)
+    _, out = evaluate_run(discounted_run, planner, episodes=1, progress=False, plot=False)
+    recorded = json.loads(out.read_text())["state_value"]
+    assert recorded["trained_steps"] == 20 and recorded["expectile"] == TINY.expectile
+    assert "checkpoint_every" not in recorded  # how often it was written is not what it is
+    _, out = evaluate_run(discounted_run, PlannerConfig(), episodes=1, progress=False, plot=False)
+    assert "state_value" not in json.loads(out.read_text())
