@@ -78,15 +78,14 @@ def train_state_value(run_dir: Path, config: StateValueConfig, progress: bool = 
     run_dir = Path(run_dir)
     paths = RunPaths(run_dir)
     out = state_value_path(run_dir)
-    if finished(out, config):  # kept without the lock: a run still training can use it
+    saved = checked_saved(out, config)
+    if saved is not None and saved["step"] >= config.steps:  # no lock: a busy run can use it
         return out
     with run_lock(run_dir):
         run_config = read_config(run_dir)
-        saved = read_state_value(out) if out.exists() else None
-        if saved is not None:
-            check_same_training(out, saved, config)
-            if saved["step"] >= config.steps:
-                return out
+        saved = checked_saved(out, config)  # again: another process may have written it since
+        if saved is not None and saved["step"] >= config.steps:
+            return out
         run = load_checkpoint(paths.last)  # its normaliser and data fingerprint
         if not run_config.discount < 1.0:
             raise ValueError(
@@ -141,14 +140,14 @@ def train_state_value(run_dir: Path, config: StateValueConfig, progress: bool = 
     return out
 
 
-def finished(path: Path, config: StateValueConfig) -> bool:
-    """Whether `path` holds a V trained for `config` to its length (written atomically,
-    so it can be read while another process trains)."""
+def checked_saved(path: Path, config: StateValueConfig) -> dict[str, Any] | None:
+    """The V saved at `path` (written atomically, so it can be read while another process
+    trains), refused if trained under other settings than `config`; None if there is none."""
     if not path.exists():
-        return False
+        return None
     saved = read_state_value(path)
     check_same_training(path, saved, config)
-    return saved["step"] >= config.steps
+    return saved
 
 
 def check_same_training(path: Path, saved: dict[str, Any], config: StateValueConfig) -> None:
