@@ -37,7 +37,7 @@ def remove_stale_temporaries_in(directory: Path) -> list[Path]:
 
 def _remove_stale(directory: Path, name: str) -> list[Path]:
     pattern = re.compile(rf"^\.{name}\.(\d+)\.tmp.*$")
-    removed = []
+    removed: list[Path] = []
     if not directory.is_dir():
         return removed
     for candidate in directory.iterdir():

@@ -8,6 +8,7 @@ from __future__ import annotations
 
 import sys
 
+import gymnasium as gym
 import numpy as np
 
 from stp.data.episodes import DatasetError, Episodes
@@ -23,8 +24,8 @@ def check_task_dimensions(task: TaskSpec, episodes: Episodes) -> None:
     """Observation and action sizes must be those of the task's environment."""
     env = task.make_env()
     try:
-        obs_dim = int(np.prod(env.observation_space.shape))
-        action_dim = int(np.prod(env.action_space.shape))
+        obs_dim = gym.spaces.flatdim(env.observation_space)
+        action_dim = gym.spaces.flatdim(env.action_space)
     finally:
         env.close()
     if (episodes.obs_dim, episodes.action_dim) != (obs_dim, action_dim):

@@ -47,7 +47,8 @@ def minari_task(dataset_id: str, root: Path | str | None = None) -> TaskSpec:
             f"minari:{dataset_id}: its env_spec is not JSON ({error.msg}); re-create the dataset"
         ) from None
     low, high = metadata.get("ref_min_score"), metadata.get("ref_max_score")
-    scored = isinstance(low, int | float) and isinstance(high, int | float) and high != low
+    if not (isinstance(low, int | float) and isinstance(high, int | float) and high != low):
+        low = high = None  # no reference scores: raw returns are reported
     return TaskSpec(
         name=f"{PREFIX}{dataset_id}",
         domain="minari",
@@ -57,8 +58,8 @@ def minari_task(dataset_id: str, root: Path | str | None = None) -> TaskSpec:
         sampling_steps=3,
         candidates=30,
         episode_length=int(recorded.get("max_episode_steps") or DEFAULT_EPISODE_LENGTH),
-        ref_min_score=float(low) if scored else None,
-        ref_max_score=float(high) if scored else None,
+        ref_min_score=None if low is None else float(low),
+        ref_max_score=None if high is None else float(high),
         d4rl_name=dataset_id,
         minari_id=dataset_id,
         collector=None,  # read from the dataset, never generated

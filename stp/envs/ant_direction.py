@@ -20,6 +20,8 @@ as two extra inputs, the mean action moved 0.03 m/s along the command after 150k
 
 from __future__ import annotations
 
+from typing import Any
+
 import gymnasium as gym
 import numpy as np
 
@@ -67,14 +69,16 @@ class DirectionFollowingAnt(gym.Wrapper):
         angle = self.np_random.uniform(-np.pi, np.pi)
         self.direction = np.array([np.cos(angle), np.sin(angle)])
 
-    def reset(self, *, seed: int | None = None, options: dict | None = None):
+    def reset(
+        self, *, seed: int | None = None, options: dict[str, Any] | None = None
+    ) -> tuple[np.ndarray, dict[str, Any]]:
         obs, info = self.env.reset(seed=seed, options=options)
         body = obs[2:]
         self._steps = 0
         self._draw_direction()
         return direction_frame(body, self.direction), info
 
-    def step(self, action):
+    def step(self, action: np.ndarray) -> tuple[np.ndarray, float, bool, bool, dict[str, Any]]:
         obs, _, terminated, truncated, info = self.env.step(action)
         body = obs[2:]
         velocity = np.array([info["x_velocity"], info["y_velocity"]])

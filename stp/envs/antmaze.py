@@ -22,8 +22,10 @@ import hashlib
 import tempfile
 import xml.etree.ElementTree as ET
 from pathlib import Path
+from typing import Any
 
 import gymnasium as gym
+import mujoco
 import numpy as np
 from gymnasium_robotics.envs.maze import maps
 
@@ -128,12 +130,12 @@ class AntMazeEnv(gym.Env):
         self.goal = mean_goal_xy(layout)
 
     @property
-    def model(self):
+    def model(self) -> mujoco.MjModel:
         """MuJoCo's model of the ant in its maze (rendering reads it)."""
         return self.ant.unwrapped.model  # type: ignore[attr-defined]
 
     @property
-    def data(self):
+    def data(self) -> mujoco.MjData:
         """MuJoCo's state (qpos, qvel) of the ant."""
         return self.ant.unwrapped.data  # type: ignore[attr-defined]
 
@@ -143,7 +145,9 @@ class AntMazeEnv(gym.Env):
     def _observation(self) -> np.ndarray:
         return np.concatenate([self.data.qpos[:15], self.data.qvel[:14]]).astype(np.float64)
 
-    def reset(self, *, seed: int | None = None, options: dict | None = None):
+    def reset(
+        self, *, seed: int | None = None, options: dict[str, Any] | None = None
+    ) -> tuple[np.ndarray, dict[str, Any]]:
         super().reset(seed=seed)
         options = options or {}
         # Ant-v5's reset is D4RL's: qpos + U(-0.1, 0.1) on all 15, qvel + 0.1 N(0, 1).
@@ -161,7 +165,7 @@ class AntMazeEnv(gym.Env):
             self.set_state(qpos, qvel)
         return self._observation(), {"goal": self.goal.copy()}
 
-    def step(self, action):
+    def step(self, action: np.ndarray) -> tuple[np.ndarray, float, bool, bool, dict[str, Any]]:
         self.ant.step(action)
         obs = self._observation()
         success = bool(np.linalg.norm(obs[:2] - self.goal) <= D4RL_GOAL_RADIUS)

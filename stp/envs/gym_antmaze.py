@@ -13,6 +13,8 @@ centred and mirrored against D4RL's (y decreasing with the row). D4RL's own AntM
 
 from __future__ import annotations
 
+from typing import Any, cast
+
 import gymnasium as gym
 import numpy as np
 from gymnasium_robotics.envs.maze.ant_maze_v4 import AntMazeEnv as RoboticsAntMazeEnv
@@ -60,10 +62,12 @@ class GymAntMazeEnv(gym.Wrapper):
         self.goal = layout.goal_xy
 
     def _observation(self) -> np.ndarray:
-        data = self.env.unwrapped.data
+        data = cast(RoboticsAntMazeEnv, self.env.unwrapped).data
         return np.concatenate([data.qpos[:15], data.qvel[:14]]).astype(np.float64)
 
-    def reset(self, *, seed: int | None = None, options: dict | None = None):
+    def reset(
+        self, *, seed: int | None = None, options: dict[str, Any] | None = None
+    ) -> tuple[np.ndarray, dict[str, Any]]:
         options = options or {}
         goal_cell = tuple(options.get("goal_cell", self.layout.goal_cell))
         reset_cell = options.get("reset_cell")
@@ -73,7 +77,7 @@ class GymAntMazeEnv(gym.Wrapper):
         else:
             cells["reset_cell"] = np.array(D4RL_RESET_CELL)
         self.env.reset(seed=seed, options=cells)
-        maze_env = self.env.unwrapped
+        maze_env = cast(RoboticsAntMazeEnv, self.env.unwrapped)
         rng = maze_env.np_random
         self.goal = self.layout.cell_center(np.array(goal_cell)) + d4rl_goal_noise(rng, self.layout)
         maze_env.goal = self.goal.copy()
@@ -88,7 +92,7 @@ class GymAntMazeEnv(gym.Wrapper):
         ant.set_state(qpos, qvel)
         return self._observation(), {"goal": self.goal.copy()}
 
-    def step(self, action):
+    def step(self, action: np.ndarray) -> tuple[np.ndarray, float, bool, bool, dict[str, Any]]:
         _, _, _, truncated, info = self.env.step(action)
         obs = self._observation()
         success = bool(np.linalg.norm(obs[:2] - self.goal) <= D4RL_GOAL_RADIUS)
@@ -96,7 +100,9 @@ class GymAntMazeEnv(gym.Wrapper):
         return obs, float(success), success and self.terminate_on_success, truncated, info
 
 
-def make_gym_antmaze_env(maze: str, episode_length: int, terminate_on_success: bool = True):
+def make_gym_antmaze_env(
+    maze: str, episode_length: int, terminate_on_success: bool = True
+) -> gym.Env:
     """gymnasium-robotics' AntMaze for `maze` ("medium" or "large"), scored as D4RL's."""
     env = GymAntMazeEnv(GYM_ANTMAZE_LAYOUTS[maze], terminate_on_success)
     return gym.wrappers.TimeLimit(env, max_episode_steps=episode_length)

@@ -8,9 +8,12 @@ from stp.envs.maze import MAZE_LAYOUTS, MazeLayout
 
 
 class _MazeTask(Protocol):
-    domain: str
-    maze: str | None
-    environment: str | None
+    @property
+    def domain(self) -> str: ...
+    @property
+    def maze(self) -> str | None: ...
+    @property
+    def environment(self) -> str | None: ...
 
 
 def task_layout(task: _MazeTask) -> MazeLayout | None:

@@ -12,6 +12,7 @@ from __future__ import annotations
 
 from dataclasses import dataclass
 from functools import cached_property
+from typing import Any, Literal, cast
 
 import gymnasium as gym
 import numpy as np
@@ -116,7 +117,7 @@ class MazeLayout:
         return (left, right, min(first_y, past_y), max(first_y, past_y))
 
     @property
-    def image_origin(self) -> str:
+    def image_origin(self) -> Literal["lower", "upper"]:
         """matplotlib's `origin` that draws the wall map's row 0 where its cells lie."""
         return "lower" if self.origin_cell is not None else "upper"
 
@@ -169,10 +170,12 @@ class Maze2DEnv(gym.Wrapper):
         self.observation_space = env.observation_space["observation"]
         self._goal = layout.goal_xy
 
-    def reset(self, *, seed: int | None = None, options: dict | None = None):
+    def reset(
+        self, *, seed: int | None = None, options: dict[str, Any] | None = None
+    ) -> tuple[np.ndarray, dict[str, Any]]:
         options = {"goal_cell": np.array(self.layout.goal_cell), **(options or {})}
         _, info = self.env.reset(seed=seed, options=options)
-        maze_env = self.env.unwrapped
+        maze_env = cast(PointMazeEnv, self.env.unwrapped)
         maze_env.goal = self._goal.copy()  # D4RL's goal sits at the cell centre, no noise
         maze_env.update_target_site_pos()
         qpos, qvel = d4rl_start(self.layout, maze_env.np_random)
@@ -181,7 +184,7 @@ class Maze2DEnv(gym.Wrapper):
         info["success"] = bool(goal_reward(self.layout, qpos))
         return np.concatenate([qpos, qvel]), info
 
-    def step(self, action):
+    def step(self, action: np.ndarray) -> tuple[np.ndarray, float, bool, bool, dict[str, Any]]:
         obs, _, _, truncated, info = self.env.step(action)
         state = obs["observation"].astype(np.float64)
         reward = float(goal_reward(self.layout, state[:2]))

@@ -8,6 +8,7 @@ import os
 from collections.abc import Callable
 from pathlib import Path
 
+import gymnasium as gym
 import torch
 
 from stp.atomic import atomic_write
@@ -63,7 +64,7 @@ def evaluate_run(
     check_writable(out_dir, needed, what="evaluation results")
     probe = run.task.make_env()
     try:
-        env_dim = probe.observation_space.shape[0]
+        env_dim = gym.spaces.flatdim(probe.observation_space)
         if videos:
             check_video_support(probe)
     finally:
@@ -80,7 +81,7 @@ def evaluate_run(
 
     planners: list[STPPlanner] = []
 
-    def make_planner(first: int, action_space) -> STPPlanner:
+    def make_planner(first: int, action_space: gym.spaces.Box) -> STPPlanner:
         config = planner.from_episode(first)
         planners.append(STPPlanner(run, config, action_space.low, action_space.high))
         return planners[-1]

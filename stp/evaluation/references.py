@@ -61,14 +61,17 @@ Actions = Generator[np.ndarray, np.ndarray, None]
 
 
 def _random_actions(env: gym.Env, rng: np.random.Generator) -> Actions:
+    space = env.action_space
+    assert isinstance(space, gym.spaces.Box), space
     while True:
-        yield rng.uniform(env.action_space.low, env.action_space.high)
+        yield rng.uniform(space.low, space.high)
 
 
 def _maze_expert_actions(task: TaskSpec, obs: np.ndarray, rng: np.random.Generator) -> Actions:
     from stp.envs.maze import MAZE_LAYOUTS
     from stp.envs.maze_controller import WaypointController
 
+    assert task.maze is not None, task.name
     layout = MAZE_LAYOUTS[task.maze]
     controller = WaypointController(layout, rng)
     controller.set_target(obs[:2], layout.goal_cell)
@@ -84,13 +87,13 @@ def _kitchen_expert_actions(env: gym.Env, task: TaskSpec, rng: np.random.Generat
     plan = ordered_plan(kitchen_targets(task), rng)
     yield from scripted_actions(env.unwrapped, plan, rng, KitchenCollection())
     while True:  # every script has finished: hold still for the rest of the episode
-        yield np.zeros(env.action_space.shape)
+        yield np.zeros(gym.spaces.flatdim(env.action_space))
 
 
 def reference_summary(task: TaskSpec, policy: str, episodes: int, seed: int = 0) -> ScoreSummary:
     """One reference policy's scores over `episodes` evaluation episodes."""
     rewards = reference_rewards(task, policy, episodes, seed)
-    return summarize(task, rewards, (rewards > 0).any(axis=1))
+    return summarize(task, rewards, np.asarray((rewards > 0).any(axis=1)))
 
 
 def reference_returns(task: TaskSpec, episodes: int, seed: int = 0) -> dict[str, ScoreSummary]:

@@ -89,9 +89,10 @@ class DiTBlock(nn.Module):
         inner = int(hidden * mlp_ratio)
         # Exact GELU rather than DiT's tanh approximation: far cheaper on CPU, same role.
         self.mlp = nn.Sequential(nn.Linear(hidden, inner), nn.GELU(), nn.Linear(inner, hidden))
-        self.adaLN_modulation = nn.Sequential(nn.SiLU(), nn.Linear(hidden, 6 * hidden))
-        nn.init.zeros_(self.adaLN_modulation[-1].weight)
-        nn.init.zeros_(self.adaLN_modulation[-1].bias)
+        modulation = nn.Linear(hidden, 6 * hidden)
+        nn.init.zeros_(modulation.weight)
+        nn.init.zeros_(modulation.bias)
+        self.adaLN_modulation = nn.Sequential(nn.SiLU(), modulation)
 
     def forward(self, x: torch.Tensor, c: torch.Tensor) -> torch.Tensor:
         """x (G*R, H, C), c (G, C) -> (G*R, H, C)."""
@@ -109,9 +110,10 @@ class FinalLayer(nn.Module):
     def __init__(self, hidden: int, out_dim: int):
         super().__init__()
         self.norm = nn.LayerNorm(hidden, elementwise_affine=False, eps=1e-6)
-        self.adaLN_modulation = nn.Sequential(nn.SiLU(), nn.Linear(hidden, 2 * hidden))
+        modulation = nn.Linear(hidden, 2 * hidden)
+        self.adaLN_modulation = nn.Sequential(nn.SiLU(), modulation)
         self.linear = nn.Linear(hidden, out_dim)
-        for layer in (self.adaLN_modulation[-1], self.linear):
+        for layer in (modulation, self.linear):
             nn.init.zeros_(layer.weight)
             nn.init.zeros_(layer.bias)
 

@@ -2,6 +2,8 @@
 
 from __future__ import annotations
 
+from typing import cast
+
 import torch
 from torch import nn
 from torch.optim.swa_utils import AveragedModel, get_ema_multi_avg_fn
@@ -50,6 +52,6 @@ class STPNetworks(nn.Module):
         self.ema_shortcut_model.update_parameters(self.shortcut_model)
 
     @property
-    def sampling_model(self) -> nn.Module:
+    def sampling_model(self) -> ShortcutDiT:
         """The EMA shortcut model (its `.module`): sampling and bootstrap targets use it."""
-        return self.ema_shortcut_model.module
+        return cast(ShortcutDiT, self.ema_shortcut_model.module)  # a deep copy of the DiT

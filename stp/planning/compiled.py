@@ -12,15 +12,16 @@ import sys
 from collections.abc import Callable
 
 import torch
-from torch import nn
+
+from stp.planning.sampler import GroupedShortcut
 
 
 class CompiledShortcut:
     """`condition` as the model's own, `velocity` compiled (shapes fixed per call site)."""
 
-    def __init__(self, model: nn.Module):
+    def __init__(self, model: GroupedShortcut):
         self.model = model
-        self.condition: Callable[..., torch.Tensor] = model.condition  # type: ignore[assignment]
+        self.condition: Callable[..., torch.Tensor] = model.condition
         self._compiled: Callable[..., torch.Tensor] | None = torch.compile(
             model.velocity, dynamic=False
         )
@@ -37,4 +38,4 @@ class CompiledShortcut:
                     file=sys.stderr,
                 )
                 self._compiled = None
-        return self.model.velocity(x_t, c)  # type: ignore[operator]
+        return self.model.velocity(x_t, c)

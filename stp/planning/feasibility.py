@@ -26,7 +26,7 @@ def disc_in_wall(layout: MazeLayout, xy: np.ndarray, radius: float) -> np.ndarra
     angles = np.arange(8) * (np.pi / 4)
     offsets = radius * np.stack([np.cos(angles), np.sin(angles)], axis=-1)  # (8, 2)
     points = np.concatenate([xy[..., None, :], xy[..., None, :] + offsets], axis=-2)
-    return layout.in_wall(points).any(axis=-1)
+    return np.asarray(layout.in_wall(points).any(axis=-1))
 
 
 def plan_path_points(xy: np.ndarray, per_segment: int = SEGMENT_POINTS) -> np.ndarray:
@@ -55,7 +55,7 @@ def feasibility_penalty(layout: MazeLayout, xy: np.ndarray, mode: str = "any") -
     if mode not in ("any", "prefix"):
         raise ValueError(f"unknown feasibility mode {mode!r}; use any, prefix or count")
     hits = disc_in_wall(layout, plan_path_points(xy), layout.agent_radius)  # (..., points)
-    touches = hits.any(axis=-1)
+    touches = np.asarray(hits.any(axis=-1))
     if mode == "any":
         return touches.astype(np.float64)
     first = np.where(touches, hits.argmax(axis=-1), hits.shape[-1])

@@ -26,7 +26,7 @@ from stp.models.state_value import PlannedStatesValue
 from stp.planning.compiled import CompiledShortcut
 from stp.planning.config import PlannerConfig
 from stp.planning.feasibility import feasibility_penalty
-from stp.planning.sampler import sample_plans, warm_start
+from stp.planning.sampler import GroupedShortcut, sample_plans, warm_start
 from stp.runs.run_dir import TrainedRun
 from stp.tasks import FeasibilityMode
 
@@ -84,7 +84,7 @@ class STPPlanner:
         self.candidates: int = config.candidates  # type: ignore[assignment]
         self.feasibility_mode: FeasibilityMode = config.feasibility_mode  # type: ignore[assignment]
         self.top_actions: int = config.top_actions  # type: ignore[assignment]
-        self.model = run.networks.sampling_model
+        self.model: GroupedShortcut = run.networks.sampling_model
         if config.ranking == "state-value":
             if run.state_value is None:
                 raise ValueError(

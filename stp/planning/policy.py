@@ -11,6 +11,7 @@ played with it from `env.reset(seed=i)` and `noise_seed=i` is `stp evaluate`'s e
 
 from __future__ import annotations
 
+import os
 from pathlib import Path
 from typing import Any
 
@@ -97,7 +98,7 @@ class STPPolicy:
 
 
 def load_policy(
-    run_dir: Path | str,
+    run_dir: str | os.PathLike[str],
     device: str | torch.device = "cpu",
     sampling_steps: int | None = None,
     candidates: int | None = None,

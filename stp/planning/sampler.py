@@ -10,12 +10,27 @@ cache on a CPU (benchmarks/planning_latency.py measures the effect).
 
 from __future__ import annotations
 
+from collections.abc import Callable
+from typing import Protocol, runtime_checkable
+
 import torch
-from torch import nn
+
+
+@runtime_checkable
+class GroupedShortcut(Protocol):
+    """A shortcut model that embeds a group's conditioning once for all its plans (the DiT)."""
+
+    def condition(self, t: torch.Tensor, d: torch.Tensor, state: torch.Tensor) -> torch.Tensor: ...
+
+    def velocity(self, x_t: torch.Tensor, c: torch.Tensor) -> torch.Tensor: ...
+
+
+# S(x_t, t, d, state) -> velocity, or a model that splits it into condition and velocity.
+ShortcutModel = GroupedShortcut | Callable[..., torch.Tensor]
 
 
 def sample_plans(
-    model: nn.Module,
+    model: ShortcutModel,
     state: torch.Tensor,
     x_start: torch.Tensor,
     steps: int,
@@ -48,7 +63,7 @@ def sample_plans(
         d = (1.0 - t_start) / steps
         # Steps below the smallest trained one are taken as infinitesimal (d = 0).
         d_model = d if condition_on_step and d >= min_trained_step else 0.0
-        grouped = hasattr(model, "condition") and hasattr(model, "velocity")
+        grouped = isinstance(model, GroupedShortcut)
         rows = groups if grouped else groups * per_group
         d_cond = torch.full((rows,), d_model, device=state.device)
         cond_state = state if grouped else state.repeat_interleave(per_group, dim=0)
@@ -57,7 +72,7 @@ def sample_plans(
         held[:, :, 0] = state[:, None]
         for i in range(steps):
             t = torch.full((rows,), t_start + i * d, device=state.device)
-            if grouped:
+            if isinstance(model, GroupedShortcut):
                 velocity = model.velocity(x, model.condition(t, d_cond, cond_state))
             else:
                 velocity = model(x, t, d_cond, cond_state)

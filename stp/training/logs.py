@@ -30,7 +30,7 @@ class TrainingLog:
             # Rows logged after the checkpoint we resume from will be logged again; a
             # row that is not a log row (a torn or edited line) is dropped with them.
             kept += [r for r in self.paths.log_csv.read_text().splitlines(keepends=True)[1:]
-                     if _row_step(r) is not None and _row_step(r) <= self.start_step]  # fmt: skip
+                     if (step := _row_step(r)) is not None and step <= self.start_step]  # fmt: skip
         text = "".join(kept)
         atomic_write(self.paths.log_csv, lambda tmp: tmp.write_text(text))
         self.file = open(self.paths.log_csv, "a", newline="")

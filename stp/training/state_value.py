@@ -13,6 +13,7 @@ from __future__ import annotations
 
 import copy
 import dataclasses
+import functools
 import time
 from dataclasses import dataclass
 from pathlib import Path
@@ -64,7 +65,10 @@ class Transitions:
             usable=torch.from_numpy(usable),
         )
 
-    def sample(self, batch_size: int, generator: torch.Generator) -> tuple[torch.Tensor, ...]:
+    def sample(
+        self, batch_size: int, generator: torch.Generator
+    ) -> tuple[torch.Tensor, torch.Tensor, torch.Tensor, torch.Tensor]:
+        """(states, rewards, next states, terminals) of `batch_size` transitions."""
         pick = torch.randint(len(self.usable), (batch_size,), generator=generator)
         i = self.usable[pick]
         j = torch.clamp(i + 1, max=len(self.states) - 1)  # a terminal's s' is not used
@@ -136,7 +140,7 @@ def train_state_value(run_dir: Path, config: StateValueConfig, progress: bool = 
                     "optimizer": optimizer.state_dict(),
                     "generator": generator.get_state(),
                 }
-                atomic_write(out, lambda tmp, p=payload: torch.save(p, tmp))
+                atomic_write(out, functools.partial(torch.save, payload))
     return out
 
 

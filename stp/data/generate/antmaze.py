@@ -66,7 +66,9 @@ class BFSWaypoints:
         x, y = (max(float(v), 1e-4) / self.layout.cell_size for v in xy)
         return int(r0 + y), int(c0 + x)
 
-    def waypoint(self, xy: np.ndarray, goal_cell: tuple[int, int], goal_xy: np.ndarray):
+    def waypoint(
+        self, xy: np.ndarray, goal_cell: tuple[int, int], goal_xy: np.ndarray
+    ) -> np.ndarray:
         """The point the ant walks towards from `xy` on its way to `goal_cell`."""
         if goal_cell not in self._distances:
             self._distances[goal_cell] = grid_distances(self.layout, goal_cell)
@@ -123,7 +125,7 @@ def goal_cells(maze: str, kind: str) -> list[tuple[int, int]]:
     if kind == "play":
         return list(PLAY_GOAL_CELLS[maze])
     if kind == "diverse":
-        return [tuple(int(v) for v in c) for c in ANTMAZE_LAYOUTS[maze].free_cells()]
+        return [(int(row), int(col)) for row, col in ANTMAZE_LAYOUTS[maze].free_cells()]
     raise ValueError(f"unknown AntMaze dataset kind {kind!r}; use play or diverse")
 
 
@@ -153,11 +155,11 @@ def collect_antmaze(
     rng = np.random.default_rng(seed)
     layout = ANTMAZE_LAYOUTS[maze]
     targets = goal_cells(maze, kind)
-    starts = [tuple(int(v) for v in c) for c in layout.free_cells()]
+    starts = [(int(row), int(col)) for row, col in layout.free_cells()]
     envs = [AntMazeEnv(layout, terminate_on_success=False) for _ in range(num_envs)]
     navigators = [BFSWaypoints(layout, np.random.default_rng(rng.integers(2**63))) for _ in envs]
-    keys = ("observations", "actions", "next_observations", "infos/goal")
-    keys += ("infos/qpos", "infos/qvel")
+    keys = ["observations", "actions", "next_observations"]
+    keys += ["infos/goal", "infos/qpos", "infos/qvel"]
     streams: list[dict[str, list[np.ndarray]]] = [{k: [] for k in keys} for _ in envs]
     ends: list[list[bool]] = [[] for _ in envs]
 

@@ -27,6 +27,7 @@ from __future__ import annotations
 from collections import Counter
 from collections.abc import Iterator
 from dataclasses import dataclass, field
+from typing import TYPE_CHECKING
 
 import gymnasium as gym
 import numpy as np
@@ -46,6 +47,9 @@ from stp.envs.kitchen_subtasks import (
     SubtaskVariation,
     completed_subtasks,
 )
+
+if TYPE_CHECKING:
+    from gymnasium_robotics.envs.franka_kitchen import KitchenEnv
 
 KITCHEN_KINDS = ("mixed", "partial")
 SUBTASKS_PER_EPISODE = 4  # D4RL's kitchen demonstrations each do four subtasks
@@ -124,7 +128,7 @@ def ordered_plan(subtasks: list[str], rng: np.random.Generator) -> list[str]:
     return plan
 
 
-def make_collection_env() -> gym.Env:
+def make_collection_env() -> KitchenEnv:
     """FrankaKitchen-v1 as D4RL recorded: nothing removed or ended when a task is done."""
     import gymnasium_robotics
 
@@ -194,7 +198,7 @@ def collect_kitchen(
 
 
 def run_episode(
-    env: gym.Env, plan: list[str], rng: np.random.Generator, record: KitchenCollection
+    env: KitchenEnv, plan: list[str], rng: np.random.Generator, record: KitchenCollection
 ) -> tuple[np.ndarray, np.ndarray]:
     """One scripted episode doing `plan`: its states (T, 30), each as observed when its
     action was chosen, and its actions (T, 9); `record` gets its completions and
@@ -216,7 +220,7 @@ def run_episode(
 
 
 def scripted_actions(
-    env: gym.Env, plan: list[str], rng: np.random.Generator, record: KitchenCollection
+    env: KitchenEnv, plan: list[str], rng: np.random.Generator, record: KitchenCollection
 ) -> Iterator[np.ndarray]:
     """The noisy actions that do `plan` in the just-reset FrankaKitchen `env` (unwrapped),
     each subtask tried up to MAX_ATTEMPTS times; the caller steps `env` with each one.

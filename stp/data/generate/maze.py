@@ -10,6 +10,7 @@ r_i = 1 when s_i is within 0.5 of it. `timeouts` marks the arrivals.
 
 from __future__ import annotations
 
+import gymnasium as gym
 import numpy as np
 from tqdm import tqdm
 
@@ -47,7 +48,9 @@ def generate_maze2d(
         "infos/qpos": np.zeros((num_transitions, 2), np.float32),
         "infos/qvel": np.zeros((num_transitions, 2), np.float32),
     }
-    low, high = env.action_space.low, env.action_space.high
+    space = env.action_space
+    assert isinstance(space, gym.spaces.Box), space
+    low, high = space.low, space.high
     path_steps = 0
     for i in tqdm(range(num_transitions), desc=f"maze2d-{layout.name}", disable=not progress):
         action, arrived = controller.action(state[:2], state[2:])
