@@ -19,12 +19,12 @@ from stp.objectives.config import ShortcutObjectiveConfig
 from stp.planning.config import PlannerConfig
 from stp.runs.config import RunConfig, TrainConfig, resolve_config
 from stp.runs.run_dir import RunPaths, read_config, trained_step
-from stp.runs.state_value_file import read_state_value, state_value_settings
+from stp.runs.value_file import read_value, value_settings
 from stp.tasks import get_task
 from stp.training.resuming import resumes
-from stp.training.state_value import train_state_value
-from stp.training.state_value_config import StateValueConfig
 from stp.training.trainer import train
+from stp.training.value import train_value
+from stp.training.value_config import ValueConfig
 
 
 def train_or_reuse(config: RunConfig, progress: bool = True, device: str = "cpu") -> Path:
@@ -80,23 +80,25 @@ def evaluated(
 ) -> dict:
     """The run's evaluation JSON for these settings, computed only if not there yet (or,
     on Maze2D, if it was made under PointMaze's start rule rather than D4RL's, or, ranked
-    by a state value, if another V ranked it), with the run's training time and DiT sizes."""
+    by a trained value, if another value ranked it), with the run's training time and DiT
+    sizes (plus the value's training time)."""
     config = read_config(run_dir)
     task = get_task(config.task)
     planner = planner.resolve(task)
     cached = RunPaths(run_dir).evaluation(planner.label(), trained_step(run_dir), episodes, seed)
     cached.parent.mkdir(parents=True, exist_ok=True)
-    extra_seconds, value_settings = 0.0, None
-    if planner.ranking == "state-value":  # V(s) first, with stp train-value's defaults
-        value = read_state_value(train_state_value(run_dir, StateValueConfig(), progress=False))
-        extra_seconds, value_settings = value["seconds"], state_value_settings(value)
+    extra_seconds, ranked_by = 0.0, None
+    if planner.value_kind is not None:  # its value first, with stp train-value's defaults
+        value_config = ValueConfig(kind=planner.value_kind)
+        value = read_value(train_value(run_dir, value_config, progress=False))
+        extra_seconds, ranked_by = value["seconds"], value_settings(value)
     # Two sweeps wanting the same evaluation: the second waits and reads the first's.
     with FileLock(str(cached.with_suffix(".lock"))):
         result = json.loads(cached.read_text()) if cached.exists() else None
         if (
             result is None
             or (task.domain == "maze2d" and result.get("starts") != MAZE2D_STARTS)
-            or result.get("state_value") != value_settings  # ranked by another V
+            or result.get(f"{planner.value_kind}_value") != ranked_by  # by another value
         ):
             evaluate_run(
                 run_dir, planner, episodes=episodes, seed=seed, progress=False, device=device

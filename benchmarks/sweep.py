@@ -98,6 +98,9 @@ VARIANTS: dict[str, PlannerConfig] = {
     # Plans ranked by a TD-learnt V(s) of their states (stp train-value), not the critic.
     "stp-state-value": PlannerConfig(ranking="state-value"),
     "stp-state-value-best-action": PlannerConfig(ranking="state-value", top_actions=1),
+    # Plans ranked by IQL's Q of their first action (stp train-value --kind action).
+    "stp-action-value": PlannerConfig(ranking="action-value"),
+    "stp-action-value-c100": PlannerConfig(ranking="action-value", candidates=100),
     "stp-k1-no-warm-start": PlannerConfig(sampling_steps=1, warm_start=False),
     "stp-k2-no-warm-start": PlannerConfig(sampling_steps=2, warm_start=False),
     "stp-arrivals": PlannerConfig(),

@@ -18,7 +18,7 @@ from stp.data.generate.behaviour_config import BehaviourConfig
 from stp.planning.config import PlannerConfig
 from stp.runs.config import TrainConfig
 from stp.storage import check_writable, describe_os_error
-from stp.training.state_value_config import StateValueConfig
+from stp.training.value_config import ValueConfig
 
 
 @dataclass
@@ -189,18 +189,20 @@ def train_command(
 
 def train_value_command(
     run_dir: tyro.conf.Positional[Path],
-    config: Annotated[StateValueConfig, tyro.conf.arg(name="")] = StateValueConfig(),  # noqa: B008
+    config: Annotated[ValueConfig, tyro.conf.arg(name="")] = ValueConfig(),  # noqa: B008
     threads: int | None = None,  # torch's CPU threads (default: the free cores); see stp train
 ) -> None:
     """Train a run's state value V(s) by TD(0), for `stp evaluate RUN_DIR --ranking
-    state-value` (Diffusion Veteran's locomotion ranking). Run again to resume it."""
+    state-value` (Diffusion Veteran's locomotion ranking), or with --kind action IQL's
+    Q(s, a), for --ranking action-value. Run again to resume it."""
     from stp.training.distributed import refuse_torchrun
-    from stp.training.state_value import train_state_value
+    from stp.training.value import train_value
 
     refuse_torchrun("train-value")
     _use_threads(threads)
-    _after_interrupt(lambda: "run the same command again; it resumes from state_value.pt")
-    print(f"state value: {train_state_value(run_dir, config)}")
+    name = f"{config.kind}_value.pt"
+    _after_interrupt(lambda: f"run the same command again; it resumes from {name}")
+    print(f"{config.kind} value: {train_value(run_dir, config)}")
 
 
 def evaluate_command(
@@ -229,7 +231,8 @@ def run_command(
 
     It evaluates 50 episodes by default so that it finishes in minutes on a CPU; pass
     --evaluation.episodes 150 for the paper's protocol. An interrupted run resumes. With
-    --planner.ranking state-value it trains the run's V(s) (`stp train-value`) too.
+    --planner.ranking state-value or action-value it trains the run's V(s) or Q(s, a)
+    (`stp train-value`) too.
     --device applies to training and evaluation alike.
     """
     from stp.data.generation import generate_if_missing
@@ -258,10 +261,10 @@ def run_command(
         generate_if_missing(get_task(config.task), data.num_transitions, data.seed, data.data_dir)
     generated = time.perf_counter()
     run_dir = train(config, resume=resume, device=runtime.device, bf16=runtime.bf16)
-    if planner.ranking == "state-value":  # its V(s) first, at `stp train-value`'s defaults
-        from stp.training.state_value import train_state_value
+    if planner.value_kind is not None:  # its value first, at `stp train-value`'s defaults
+        from stp.training.value import train_value
 
-        train_state_value(run_dir, StateValueConfig())
+        train_value(run_dir, ValueConfig(kind=planner.value_kind))
     trained = time.perf_counter()
     out = _evaluate(run_dir, planner, evaluation, runtime.device)
     done = time.perf_counter()

@@ -386,8 +386,8 @@ def test_a_cached_state_value_evaluation_is_redone_when_another_v_ranks(
     from stp.runs.run_dir import RunPaths, trained_step
 
     trained = {"config": {"steps": 20, "expectile": 0.5, "checkpoint_every": 10}, "step": 20}
-    monkeypatch.setattr(_stp_runs, "train_state_value", lambda *a, **k: Path("v.pt"))
-    monkeypatch.setattr(_stp_runs, "read_state_value", lambda path: {**trained, "seconds": 3.0})
+    monkeypatch.setattr(_stp_runs, "train_value", lambda *a, **k: Path("v.pt"))
+    monkeypatch.setattr(_stp_runs, "read_value", lambda path: {**trained, "seconds": 3.0})
     calls = []
     monkeypatch.setattr(_stp_runs, "evaluate_run", lambda *a, **k: calls.append(a))
     task = sweeps.get_task("maze2d-umaze")

@@ -57,7 +57,7 @@ def evaluate_run(
             f"need --seed in [0, 2^32 - episodes] (episode i resets with seed + i), got {seed}"
         )
     device = resolve_device(device)  # a wrong --device fails before anything is read
-    run = load_run(Path(run_dir), device, state_value=planner.ranking == "state-value")
+    run = load_run(Path(run_dir), device, value=planner.value_kind)
     out_dir = Path(run_dir) / "eval"
     # Fail before minutes of rollouts, not after, when results cannot be written.
     needed = results_bytes(episodes, plot) + video_bytes(videos)
@@ -107,8 +107,8 @@ def evaluate_run(
         "protocol": D4RL_PROTOCOL,
         **({"sticky_protocol": STICKY_PROTOCOL} if summary.sticky_score_mean is not None else {}),
         "planner": dataclasses.asdict(planner),
-        # The V(s) that ranked the plans, when --ranking state-value did.
-        **({"state_value": run.state_value_settings} if run.state_value_settings else {}),
+        # The value that ranked the plans (key state_value or action_value), when one did.
+        **({f"{planner.value_kind}_value": run.value_settings} if run.value_settings else {}),
         "train_step": run.step,
         "seed": seed,
         **({"starts": MAZE2D_STARTS} if run.task.domain == "maze2d" else {}),

@@ -25,7 +25,12 @@ def td_loss(
     with torch.no_grad():
         bootstrap = target(next_states) * (~terminals).to(rewards.dtype)
         goal = rewards + discount * bootstrap
-    error = goal - value(states)
+    return expectile_loss(goal - value(states), expectile)
+
+
+def expectile_loss(error: torch.Tensor, expectile: float) -> torch.Tensor:
+    """Mean of error^2 weighted tau where the error (target - prediction) is positive and
+    1 - tau where negative, times 2: tau = 0.5 is the plain mean squared error."""
     if expectile == 0.5:
         return F.mse_loss(error, torch.zeros_like(error))
     weight = torch.where(error > 0, expectile, 1.0 - expectile)

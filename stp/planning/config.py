@@ -36,10 +36,12 @@ class PlannerConfig:
     # (the paper's: 1, the best plan's action); the next warm start is still the best
     # plan. Default: the task's (10 for locomotion, 1 elsewhere).
     top_actions: int | None = None
-    # What scores the candidates: "critic", the plan critic V(x) (the paper's); or
+    # What scores the candidates: "critic", the plan critic V(x) (the paper's);
     # "state-value", the sum of V(s) over the planned states, V learnt by TD(0) with
-    # `stp train-value RUN_DIR` first (Diffusion Veteran's locomotion ranking).
-    ranking: Literal["critic", "state-value"] = "critic"
+    # `stp train-value RUN_DIR` first (Diffusion Veteran's locomotion ranking); or
+    # "action-value", Q(s_k, a_k) of the action the plan's first stride gives, Q learnt by
+    # IQL with `stp train-value RUN_DIR --kind action` first.
+    ranking: Literal["critic", "state-value", "action-value"] = "critic"
     noise_seed: int = 0  # sampling-noise seed of environment 0 (environment j: noise_seed + j)
     # torch.compile the shortcut model (same plans within float rounding): faster per
     # call after a one-time compile of seconds to a minute; eager where compiling fails.
@@ -56,6 +58,13 @@ class PlannerConfig:
         _require(0.0 < self.noise_scale < math.inf, "--noise-scale finite, > 0")
         _require(self.top_actions is None or self.top_actions >= 1, "--top-actions >= 1")
         _require(0 <= self.noise_seed < 2**32, "--noise-seed in [0, 2^32)")
+
+    @property
+    def value_kind(self) -> Literal["state", "action"] | None:
+        """The value `stp train-value` trains for this ranking (None: the critic ranks)."""
+        if self.ranking == "state-value":
+            return "state"
+        return "action" if self.ranking == "action-value" else None
 
     def resolve(self, task: TaskSpec) -> PlannerConfig:
         """K, C, the warm-start shift, Psi's rule and the top actions filled from `task` where
@@ -90,6 +99,8 @@ class PlannerConfig:
             label += f"-top{self.top_actions}"
         if self.ranking == "state-value":
             label += "-sv"
+        elif self.ranking == "action-value":
+            label += "-qv"
         if self.noise_seed:
             label += f"-noise{self.noise_seed}"
         if not self.feasibility:

@@ -2,7 +2,8 @@
 
 For N environments at once: sample C candidate plans each (one network call per
 shortcut step for all N x C plans), score them with the critic (or, with
-`ranking="state-value"`, the sum of V(s) over the planned states) minus lambda_fea times
+`ranking="state-value"`, the sum of V(s) over the planned states; with
+`ranking="action-value"`, IQL's Q of the plan's first action) minus lambda_fea times
 the feasibility penalty, keep the best plan per environment and read the action off its
 first stride with the inverse dynamics model (with `top_actions` N > 1, the mean of the N
 best plans' actions). The best plan warm-starts the next step. By default it is reused
@@ -17,17 +18,20 @@ from __future__ import annotations
 import sys
 from dataclasses import dataclass
 from functools import cached_property
+from pathlib import Path
 
 import numpy as np
 import torch
 
 from stp.envs.layouts import task_layout
+from stp.models.action_value import ActionValue, PlannedActionValue
 from stp.models.state_value import PlannedStatesValue
 from stp.planning.compiled import CompiledShortcut
 from stp.planning.config import PlannerConfig
 from stp.planning.feasibility import feasibility_penalty
 from stp.planning.sampler import GroupedShortcut, sample_plans, warm_start
 from stp.runs.run_dir import TrainedRun
+from stp.runs.value_file import train_hint
 from stp.tasks import FeasibilityMode
 
 
@@ -85,19 +89,13 @@ class STPPlanner:
         self.feasibility_mode: FeasibilityMode = config.feasibility_mode  # type: ignore[assignment]
         self.top_actions: int = config.top_actions  # type: ignore[assignment]
         self.model: GroupedShortcut = run.networks.sampling_model
-        if config.ranking == "state-value":
-            if run.state_value is None:
-                raise ValueError(
-                    "ranking='state-value' needs the run's V(s): train it with `stp "
-                    "train-value RUN_DIR`, then load the run with load_run(..., state_value=True)"
-                )
-            self.score: torch.nn.Module = PlannedStatesValue(run.state_value)
-        else:
-            self.score = run.networks.critic
-        if config.compile:
-            self.model = CompiledShortcut(self.model)
         # Where the run's networks are (load_run's device): noise and plans are made there.
         self.device = next(run.networks.parameters()).device
+        self.action_low = torch.as_tensor(action_low, dtype=torch.float32, device=self.device)
+        self.action_high = torch.as_tensor(action_high, dtype=torch.float32, device=self.device)
+        self.score = self._plan_score(run, config)
+        if config.compile:
+            self.model = CompiledShortcut(self.model)
         smallest = (1.0 - config.warm_start_t if config.warm_start else 1.0) / self.steps
         if run.step_conditioned and smallest < run.min_trained_step:
             print(
@@ -108,8 +106,6 @@ class STPPlanner:
             )
         layout = task_layout(run.task)
         self.layout = layout if config.feasibility else None
-        self.action_low = torch.as_tensor(action_low, dtype=torch.float32, device=self.device)
-        self.action_high = torch.as_tensor(action_high, dtype=torch.float32, device=self.device)
         # One noise stream per environment (seeded noise_seed + j), so an episode's
         # result does not depend on which other episodes share its batch.
         self.generators: list[torch.Generator] = []
@@ -117,6 +113,23 @@ class STPPlanner:
         # Decisions scored with the wall penalty, and those where no candidate was feasible.
         self.decisions = 0
         self.decisions_without_feasible = 0
+
+    def _plan_score(self, run: TrainedRun, config: PlannerConfig) -> torch.nn.Module:
+        """What `config.ranking` scores normalised plans (..., H, D) with."""
+        kind = config.value_kind
+        if kind is None:
+            return run.networks.critic
+        trained = run.state_value if kind == "state" else run.action_value
+        if trained is None:
+            raise ValueError(
+                f"ranking={config.ranking!r} needs the run's {kind} value: train it with "
+                f"`{train_hint(Path('RUN_DIR'), kind)}`, then load the run with "
+                f"load_run(..., value={kind!r})"
+            )
+        if isinstance(trained, ActionValue):
+            inverse = run.networks.inverse_dynamics
+            return PlannedActionValue(trained, inverse, self.action_low, self.action_high)
+        return PlannedStatesValue(trained)
 
     def reset(self) -> None:
         """Forget the previous plans (new episodes start from noise)."""

@@ -114,7 +114,7 @@ def load_policy(
     the run's task environment.
     """
     config = PlannerConfig(sampling_steps=sampling_steps, candidates=candidates, **planner_options)
-    run = load_run(Path(run_dir), device, state_value=config.ranking == "state-value")
+    run = load_run(Path(run_dir), device, value=config.value_kind)
     if action_low is None or action_high is None:
         env = run.task.make_env()
         space = env.action_space

@@ -13,6 +13,7 @@ import torch
 
 from stp.data.windows import Normalizer, PlanCoordinates
 from stp.device import resolve_device
+from stp.models.action_value import ActionValue
 from stp.models.networks import STPNetworks
 from stp.models.state_value import StateValue
 from stp.runs.checkpoint import CheckpointError, load_checkpoint
@@ -24,7 +25,7 @@ from stp.runs.config import (
     config_to_dict,
     run_task,
 )
-from stp.runs.state_value_file import load_state_value
+from stp.runs.value_file import ValueKind, load_value, train_hint
 from stp.tasks import TaskSpec
 
 
@@ -137,19 +138,21 @@ class TrainedRun:
     min_trained_step: float  # smallest d > 0 it was trained on; smaller steps run as d = 0
     # The space its shortcut model samples plans in (default: the normalised states).
     plan_coordinates: PlanCoordinates = field(default_factory=PlanCoordinates)
-    # V(s), when `stp train-value` has trained one (training/state_value.py).
+    # V(s) or IQL's Q(s, a), when `stp train-value` has trained one and it was asked for
+    # (training/value.py).
     state_value: StateValue | None = None
-    # V's settings and trained steps (state_value_file.state_value_settings), when loaded.
-    state_value_settings: dict[str, Any] | None = None
+    action_value: ActionValue | None = None
+    # The loaded value's settings and trained steps (value_file.value_settings).
+    value_settings: dict[str, Any] | None = None
 
 
 def load_run(
-    run_dir: Path, device: str | torch.device = "cpu", state_value: bool = False
+    run_dir: Path, device: str | torch.device = "cpu", value: ValueKind | None = None
 ) -> TrainedRun:
     """Rebuild the networks of `run_dir` from its last checkpoint, in eval mode on `device`
     (any device: the checkpoint is read onto the CPU first, whichever device trained it);
-    with `state_value`, also the V(s) that `stp train-value` trained for it (refused if
-    there is none)."""
+    with `value` ("state" or "action"), also the value of that kind that `stp train-value`
+    trained for it (refused if there is none)."""
     paths = RunPaths(Path(run_dir))
     config = read_config(paths.root)
     payload = load_checkpoint(paths.last)
@@ -165,16 +168,16 @@ def load_run(
     )
     load_weights(networks, payload["networks"], paths)
     networks.to(resolve_device(device)).eval()
-    value, value_settings = None, None
-    if state_value:
-        loaded = load_state_value(paths.root, meta["data_fingerprint"])
+    trained, settings = None, None
+    if value is not None:
+        loaded = load_value(paths.root, meta["data_fingerprint"], value)
         if loaded is None:
             raise CheckpointError(
-                f"{paths.root} has no state value V(s) to rank plans with; train one with "
-                f"`stp train-value {paths.root}`, or rank with the critic (--ranking critic)"
+                f"{paths.root} has no {value} value to rank plans with; train one with "
+                f"`{train_hint(paths.root, value)}`, or rank with the critic (--ranking critic)"
             )
-        value, value_settings = loaded
-        value.to(resolve_device(device))
+        trained, settings = loaded
+        trained.to(resolve_device(device))
     return TrainedRun(
         task=task,
         networks=networks,
@@ -185,8 +188,9 @@ def load_run(
         step_conditioned=meta["step_conditioned"],
         min_trained_step=meta["min_trained_step"],
         plan_coordinates=PlanCoordinates.from_state_dict(payload.get("plan_coordinates")),
-        state_value=value,
-        state_value_settings=value_settings,
+        state_value=trained if isinstance(trained, StateValue) else None,
+        action_value=trained if isinstance(trained, ActionValue) else None,
+        value_settings=settings,
     )
 
 
