@@ -95,6 +95,7 @@ VARIANTS: dict[str, PlannerConfig] = {
     "stp-k4": PlannerConfig(sampling_steps=4),
     "stp-k8": PlannerConfig(sampling_steps=8),
     "stp-c1": PlannerConfig(candidates=1),  # one plan, no choice: what the critic adds
+    "stp-c100": PlannerConfig(candidates=100),
     # Plans ranked by a TD-learnt V(s) of their states (stp train-value), not the critic.
     "stp-state-value": PlannerConfig(ranking="state-value"),
     "stp-state-value-best-action": PlannerConfig(ranking="state-value", top_actions=1),
