@@ -94,7 +94,8 @@ def test_cli_train_and_evaluate(tiny_config: TrainConfig, capsys):
 
 def test_locomotion_train_then_evaluate(tiny_hopper, tiny_config: TrainConfig, monkeypatch, capsys):
     """hopper-medium end to end: H = 4, M = 1 from the registry, no feasibility term; ranked
-    by V(s) after `stp train-value`; then the inverse dynamics diagnostic follows the data."""
+    by V(s) and by Q(s, a) after `stp train-value`; then the inverse dynamics diagnostic
+    follows the data."""
     config = dataclasses.replace(
         tiny_config,
         task="hopper-medium",
@@ -119,6 +120,14 @@ def test_locomotion_train_then_evaluate(tiny_hopper, tiny_config: TrainConfig, m
     planner = PlannerConfig(candidates=4, ranking="state-value")
     _, out = evaluate_run(run_dir, planner, episodes=2, parallel=2, progress=False)
     assert out.name == "K3-C4-warm-shift-top10-sv-fea5-step30-n2-seed0.json"
+    # ... and by IQL's Q of each plan's first action (hopper's 3-dim actions).
+    args = ["train-value", str(run_dir), "--kind", "action", "--steps", "20", "--hidden", "16"]
+    main(args)
+    assert "action value:" in capsys.readouterr().out
+    planner = PlannerConfig(candidates=4, ranking="action-value")
+    _, out = evaluate_run(run_dir, planner, episodes=2, parallel=2, progress=False)
+    assert out.name == "K3-C4-warm-shift-top10-qv-fea5-step30-n2-seed0.json"
+    assert json.loads(out.read_text())["action_value"]["kind"] == "action"
 
     # diagnostics/inverse_dynamics.py from data states: replaying the data's actions earns
     # the data's rewards and ends on its states (the simulator restarts where the data was).
