@@ -8,6 +8,7 @@ from dataclasses import dataclass
 from typing import Literal
 
 from stp.tasks import FeasibilityMode, TaskSpec
+from stp.training.value_config import ValueKind
 
 # K beyond this is a typo, not a setting: it is K network calls per decision.
 MAX_SAMPLING_STEPS = 1000
@@ -60,7 +61,7 @@ class PlannerConfig:
         _require(0 <= self.noise_seed < 2**32, "--noise-seed in [0, 2^32)")
 
     @property
-    def value_kind(self) -> Literal["state", "action"] | None:
+    def value_kind(self) -> ValueKind | None:
         """The value `stp train-value` trains for this ranking (None: the critic ranks)."""
         if self.ranking == "state-value":
             return "state"

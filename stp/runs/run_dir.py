@@ -25,8 +25,9 @@ from stp.runs.config import (
     config_to_dict,
     run_task,
 )
-from stp.runs.value_file import ValueKind, load_value, train_hint
+from stp.runs.value_file import load_value, train_hint
 from stp.tasks import TaskSpec
+from stp.training.value_config import ValueKind
 
 
 @dataclass(frozen=True)

@@ -5,7 +5,7 @@ read back and checked. Written by training/value.py."""
 from __future__ import annotations
 
 from pathlib import Path
-from typing import Any, Literal
+from typing import Any
 
 import torch
 from torch import nn
@@ -13,8 +13,7 @@ from torch import nn
 from stp.models.action_value import ActionValue
 from stp.models.state_value import StateValue
 from stp.runs.checkpoint import CheckpointError
-
-ValueKind = Literal["state", "action"]
+from stp.training.value_config import ValueKind
 
 
 def value_path(run_dir: Path, kind: ValueKind = "state") -> Path:

@@ -5,12 +5,15 @@ from __future__ import annotations
 from dataclasses import dataclass
 from typing import Literal
 
+# Which value `stp train-value` learns; its file is `<kind>_value.pt` in the run.
+ValueKind = Literal["state", "action"]
+
 
 @dataclass
 class ValueConfig:
     # "state": V(s) by TD(0), for --ranking state-value (Diffusion Veteran's); "action":
     # IQL's Q(s, a) with its V(s), for --ranking action-value.
-    kind: Literal["state", "action"] = "state"
+    kind: ValueKind = "state"
     steps: int = 50_000  # gradient steps (Diffusion Veteran: 1M, IQL: 1M)
     batch_size: int = 256  # transitions per step
     lr: float = 3e-4  # Adam learning rate
