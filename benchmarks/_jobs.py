@@ -69,8 +69,8 @@ class RayJobs:
                 for module in list(sys.modules.values()):
                     if Path(getattr(module, "__file__", None) or "/").parent == folder:
                         self.ray.cloudpickle.register_pickle_by_value(module)
-            options = {"num_cpus": needs.cpus, "num_gpus": needs.gpus}
-            self._remote[(job, needs)] = self.ray.remote(**options)(job)
+            remote = self.ray.remote(num_cpus=needs.cpus, num_gpus=needs.gpus)
+            self._remote[(job, needs)] = remote(job)
         return self._remote[(job, needs)].remote(*args)
 
     def gather(self, handles: Sequence[Any]) -> list[Any]:

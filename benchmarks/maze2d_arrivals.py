@@ -21,19 +21,28 @@ import numpy as np
 from _common import OUT, table
 
 from stp.envs.layouts import task_layout
+from stp.envs.maze import MazeLayout
 from stp.evaluation.references import reference_rewards
 from stp.planning.config import PlannerConfig
 from stp.runs.run_dir import RunPaths, trained_step
 from stp.tasks import TaskSpec, get_task
 
 
-def start_cells(task: TaskSpec, episodes: int, seed: int) -> list[tuple[int, int]]:
+def maze_layout(task: TaskSpec) -> MazeLayout:
     layout = task_layout(task)
+    if layout is None:
+        raise SystemExit(f"{task.name} is no maze task: use a maze2d-* task")
+    return layout
+
+
+def start_cells(task: TaskSpec, episodes: int, seed: int) -> list[tuple[int, int]]:
+    layout = maze_layout(task)
     env = task.make_env()
     cells = []
     for e in range(episodes):
         obs, _ = env.reset(seed=seed + e)
-        cells.append(tuple(int(v) for v in layout.xy_to_cell(obs[:2])))
+        row, col = layout.xy_to_cell(obs[:2])
+        cells.append((int(row), int(col)))
     env.close()
     return cells
 
@@ -87,7 +96,7 @@ def main() -> None:
         cells,
         task.episode_length - stp_returns,
         task.episode_length - expert,
-        tuple(task_layout(task).goal_cell),
+        maze_layout(task).goal_cell,
     )
     summary = {
         "STP return": float(stp_returns.mean()),

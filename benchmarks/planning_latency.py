@@ -22,7 +22,7 @@ from _common import matmul_flops, save, table
 from torch.utils.flop_counter import FlopCounterMode
 
 from stp.data.windows import Normalizer
-from stp.models.config import model_preset
+from stp.models.config import Preset, model_preset
 from stp.models.networks import STPNetworks
 from stp.planning.config import PlannerConfig
 from stp.planning.planner import STPPlanner
@@ -32,7 +32,7 @@ from stp.tasks import get_task
 BOUNDS = (-np.ones(2), np.ones(2))  # maze2d's action box
 
 
-def make_run(preset: str) -> TrainedRun:
+def make_run(preset: Preset) -> TrainedRun:
     task = get_task("maze2d-large")
     model = model_preset(preset, task.domain)
     networks = STPNetworks(4, 2, task.horizon, model, relative_xy=True).eval()

@@ -300,11 +300,7 @@ def domain_section(domain: str) -> list[str]:
     if rows:
         lines += ["STP with the task's defaults:", "", *table(header, rows), ""]
         lines += ["Commands:", ""]
-        shown = {
-            command(headline(records, t, "d4rl"), domain)
-            for t in tasks
-            if headline(records, t, "d4rl")
-        }
+        shown = {command(h, domain) for t in tasks if (h := headline(records, t, "d4rl"))}
         lines += [f"    {c}" for c in sorted(shown)] + [""]
     else:
         lines += ["No STP record yet.", ""]

@@ -385,7 +385,9 @@ def records(
     a generated locomotion file its data's own score (`data_behaviour_score`)."""
     behaviour = behaviour_score(data_file) if get_task(task).domain == "locomotion" else None
     out = []
-    seconds = [r.get("train_seconds") for r in results]
+    # Each seed's training time, or None where one seed's is unknown.
+    known = [r["train_seconds"] for r in results if r.get("train_seconds") is not None]
+    seconds = known if len(known) == len(results) else None
     for protocol, key in (("d4rl", "score_mean"), ("sticky", "sticky_score_mean")):
         if any(r.get(key) is None for r in results):
             continue  # no sticky protocol outside Maze2D
@@ -409,7 +411,7 @@ def records(
                 "train_steps": results[0]["train_step"],
                 **(
                     {"train_seconds": round(float(np.mean(seconds)), 1)}
-                    if all(s is not None for s in seconds)
+                    if seconds is not None
                     else {}
                 ),
                 **({"planner": planner_label(results[0])} if "planner" in results[0] else {}),

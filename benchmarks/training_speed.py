@@ -27,6 +27,8 @@ import numpy as np
 import torch
 from _common import matmul_flops, save, table
 
+from stp.models.config import Preset
+
 CHILD = """
 import json, resource, sys, time
 from pathlib import Path
@@ -53,7 +55,7 @@ print(json.dumps(result))
 """
 
 
-def made_up_training(preset: str = "cpu", batch: int = 64, steps: int = 10) -> tuple:
+def made_up_training(preset: Preset = "cpu", batch: int = 64, steps: int = 10) -> tuple:
     """(training state, config, `steps` batches) of `preset` on made-up maze2d-large
     windows: the cost of a step does not depend on the values."""
     from stp.data.episodes import Episodes

@@ -27,6 +27,7 @@ from _d3rlpy import ALGOS, evaluate_baseline
 from _stp_runs import evaluated, trained
 from torch.utils.flop_counter import FlopCounterMode
 
+from stp.envs.rollout import action_bounds
 from stp.planning.config import PlannerConfig
 from stp.planning.planner import STPPlanner
 from stp.runs.run_dir import load_run
@@ -59,8 +60,9 @@ def planner_call_flops(run_dir: Path, planner: PlannerConfig, n_env: int) -> int
     """Matmul-like FLOPs of one planner call over `n_env` environments (weights and
     observations do not change the count, so random observations stand in)."""
     run = load_run(run_dir)
-    space = run.task.make_env().action_space
-    policy = STPPlanner(run, planner, space.low, space.high)
+    env = run.task.make_env()
+    policy = STPPlanner(run, planner, *action_bounds(env))
+    env.close()
     obs = np.random.default_rng(0).normal(size=(n_env, len(run.normalizer.mean)))
     with FlopCounterMode(display=False) as counter:
         policy.act(obs)

@@ -44,11 +44,12 @@ import shutil
 import time
 from collections.abc import Callable
 from pathlib import Path
-from typing import TYPE_CHECKING
+from typing import TYPE_CHECKING, cast
 
 import gymnasium as gym
 import numpy as np
 import torch
+from gymnasium.envs.mujoco.mujoco_env import MujocoEnv
 from torch import nn
 
 from stp.data.episodes import Episodes
@@ -56,8 +57,10 @@ from stp.data.generate.ant_policy import ant_policy_path, load_ant_policy
 from stp.data.generate.antmaze import actions_towards
 from stp.data.generate.locomotion import behaviour_policy_path, load_behaviour_policy
 from stp.data.paths import resolve_data_dir
-from stp.envs.antmaze import make_antmaze_env
+from stp.data.windows import WindowDataset
+from stp.envs.antmaze import AntMazeEnv, make_antmaze_env
 from stp.envs.kitchen import FRANKA_ROBOT_POSITIONS
+from stp.envs.rollout import action_bounds
 from stp.models.inverse_dynamics import InverseDynamics
 from stp.objectives.inverse_dynamics import inverse_dynamics_loss
 from stp.runs.checkpoint import load_checkpoint, save_checkpoint
@@ -82,14 +85,14 @@ def follow_data(
 ) -> dict[str, float]:
     """Mean x, y distance from the data's position after `follow` steps, per policy."""
     env = make_antmaze_env(maze, follow + 1, terminate_on_success=False)
-    low, high = env.action_space.low, env.action_space.high
+    low, high = action_bounds(env)
     data = episodes.observations.astype(np.float64)
     errors: dict[str, list[float]] = {name: [] for name in policies}
     for i, k0 in enumerate(starts):
         for name, policy in policies.items():
             env.reset(seed=int(i))
             obs = data[k0]
-            env.unwrapped.set_state(obs[:15], obs[15:29])  # qpos, qvel
+            cast(AntMazeEnv, env.unwrapped).set_state(obs[:15], obs[15:29])  # qpos, qvel
             for t in range(follow):
                 action = policy(obs, data[k0 + t + stride], int(k0 + t))
                 obs, *_ = env.step(np.clip(action, low, high))
@@ -110,15 +113,18 @@ def follow_locomotion_data(
     """Per policy: reward per step, share of starts that fell, and the normalised distance
     of the last state from the data's, over `follow` steps from each data state."""
     env = task.make_env()
-    low, high = env.action_space.low, env.action_space.high
-    nq = env.unwrapped.model.nq  # qpos without x is the observation's first nq - 1 dims
+    low, high = action_bounds(env)
+    mujoco_env = cast(MujocoEnv, env.unwrapped)
+    nq = mujoco_env.model.nq  # qpos without x is the observation's first nq - 1 dims
     data = episodes.observations.astype(np.float64)
-    measured = {name: {"reward": [], "fell": [], "error": []} for name in policies}
+    measured: dict[str, dict[str, list[float]]] = {
+        name: {"reward": [], "fell": [], "error": []} for name in policies
+    }
     for i, k0 in enumerate(starts):
         for name, policy in policies.items():
             env.reset(seed=int(i))
             obs = data[k0]
-            env.unwrapped.set_state(np.concatenate([[0.0], obs[: nq - 1]]), obs[nq - 1 :])
+            mujoco_env.set_state(np.concatenate([[0.0], obs[: nq - 1]]), obs[nq - 1 :])
             total, fell, t = 0.0, False, 0
             for t in range(follow):
                 action = policy(obs, data[k0 + t + stride], int(k0 + t))
@@ -145,7 +151,7 @@ def mean_episode_score(
 ) -> float:
     """D4RL score of `act(env, obs) -> action` over whole episodes from resets 0.. ."""
     env = task.make_env()
-    low, high = env.action_space.low, env.action_space.high
+    low, high = action_bounds(env)
     scores = []
     for i in range(episodes):
         obs, _ = env.reset(seed=i)
@@ -168,10 +174,11 @@ def h_to_behaviour_subgoals(
     h = model_policy(model, run, "state")
 
     def act(env: gym.Env, obs: np.ndarray) -> np.ndarray:
-        inner = env.unwrapped  # the bare env: the TimeLimit must not count the look-ahead
+        # The bare env: the TimeLimit must not count the look-ahead.
+        inner = cast(MujocoEnv, env.unwrapped)
         action, _ = behaviour.predict(obs, deterministic=False)
         qpos, qvel = inner.data.qpos.copy(), inner.data.qvel.copy()
-        subgoal, *_ = inner.step(np.clip(action, env.action_space.low, env.action_space.high))
+        subgoal, *_ = inner.step(np.clip(action, *action_bounds(env)))
         inner.set_state(qpos, qvel)
         return h(np.asarray(obs, np.float64), np.asarray(subgoal, np.float64), 0)
 
@@ -187,10 +194,12 @@ def follow_kitchen_episodes(
     move in those steps (`executed_move`), as `diagnostics/plan_tracking.py` measures
     the planner's."""
     env = task.make_env()
-    low, high = env.action_space.low, env.action_space.high
+    low, high = action_bounds(env)
     data = episodes.observations.astype(np.float64)
     joints = FRANKA_ROBOT_POSITIONS
-    measured = {name: {"targets": [], "reach": [], "move": []} for name in policies}
+    measured: dict[str, dict[str, list[float]]] = {
+        name: {"targets": [], "reach": [], "move": []} for name in policies
+    }
     for i in range(min(count, len(episodes.starts))):
         start, length = int(episodes.starts[i]), int(episodes.lengths[i])
         for name, policy in policies.items():
@@ -254,7 +263,11 @@ def behaviour_policy(ant_seed: int) -> Policy:
 
 
 def open_loop_mse(
-    model: nn.Module, dataset, generator: torch.Generator, target: str, n: int = 8192
+    model: nn.Module,
+    dataset: WindowDataset,
+    generator: torch.Generator,
+    target: str,
+    n: int = 8192,
 ) -> float:
     batch = dataset.sample(n, generator)
     goal = model_subgoal(batch.id_states, batch.id_next_states, target)
@@ -262,7 +275,9 @@ def open_loop_mse(
         return float(inverse_dynamics_loss(model, batch.id_states, goal, batch.id_actions))
 
 
-def train_fresh(args, run: TrainedRun, dataset, generator: torch.Generator) -> InverseDynamics:
+def train_fresh(
+    args: argparse.Namespace, run: TrainedRun, dataset: WindowDataset, generator: torch.Generator
+) -> InverseDynamics:
     model = InverseDynamics(
         dataset.obs_dim, dataset.action_dim, args.hidden, args.layers, run.task.relative_xy
     )

@@ -23,22 +23,27 @@ import dataclasses
 import json
 import time
 from pathlib import Path
+from typing import TYPE_CHECKING
 
+import gymnasium as gym
 import numpy as np
 
 from stp.data.generate.ant_policy import ant_policy_path, load_ant_policy
 from stp.data.generate.antmaze import actions_towards
 from stp.data.paths import resolve_data_dir
-from stp.envs.rollout import rollout
+from stp.envs.rollout import BatchedPolicy, rollout
 from stp.planning.config import PlannerConfig
 from stp.planning.planner import PlanStep, STPPlanner
 from stp.runs.run_dir import load_run
+
+if TYPE_CHECKING:
+    from stable_baselines3 import SAC
 
 
 class BehaviourExecutor:
     """The planner's choice, executed by the behaviour ant walking towards one token."""
 
-    def __init__(self, planner: STPPlanner, ant, token: int):
+    def __init__(self, planner: STPPlanner, ant: SAC, token: int):
         self.planner, self.ant, self.token = planner, ant, token
 
     def act(self, observations: np.ndarray, rows: np.ndarray | None = None) -> PlanStep:
@@ -80,7 +85,7 @@ def main() -> None:
     if args.executor == "behaviour":
         ant = load_ant_policy(ant_policy_path(args.ant_seed, resolve_data_dir(None)))
 
-    def make_policy(first: int, action_space):
+    def make_policy(first: int, action_space: gym.spaces.Box) -> BatchedPolicy:
         planner = STPPlanner(run, config.from_episode(first), action_space.low, action_space.high)
         return planner if ant is None else BehaviourExecutor(planner, ant, args.token)
 

@@ -32,6 +32,14 @@ PolicyFactory = Callable[[int, gym.spaces.Box], BatchedPolicy]
 EnvFactory = Callable[[], gym.Env]  # a fresh environment, truncated at the episode length
 
 
+def action_bounds(env: gym.Env) -> tuple[np.ndarray, np.ndarray]:
+    """The low and high corners of `env`'s continuous (Box) action space, to clip to."""
+    space = env.action_space
+    if not isinstance(space, gym.spaces.Box):
+        raise TypeError(f"expected a continuous (Box) action space, got {space}")
+    return space.low, space.high
+
+
 @dataclass
 class EpisodeRecording:
     """What a video of one episode needs: MuJoCo's state and the chosen plan at each step."""

@@ -13,6 +13,7 @@ from collections.abc import Generator
 import gymnasium as gym
 import numpy as np
 
+from stp.envs.rollout import action_bounds
 from stp.evaluation.scores import ScoreSummary, summarize
 from stp.tasks import TaskSpec
 
@@ -61,10 +62,9 @@ Actions = Generator[np.ndarray, np.ndarray, None]
 
 
 def _random_actions(env: gym.Env, rng: np.random.Generator) -> Actions:
-    space = env.action_space
-    assert isinstance(space, gym.spaces.Box), space
+    low, high = action_bounds(env)
     while True:
-        yield rng.uniform(space.low, space.high)
+        yield rng.uniform(low, high)
 
 
 def _maze_expert_actions(task: TaskSpec, obs: np.ndarray, rng: np.random.Generator) -> Actions:

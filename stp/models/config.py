@@ -4,6 +4,9 @@ from __future__ import annotations
 
 import dataclasses
 from dataclasses import dataclass
+from typing import Literal
+
+Preset = Literal["cpu", "paper"]
 
 
 @dataclass
@@ -20,14 +23,14 @@ class ModelConfig:
 
 # `paper` is the closest public planner's scale; depth 8 for AntMaze is applied by
 # `model_preset`. `cpu` trains the main job in minutes on 2 cores.
-PRESETS: dict[str, ModelConfig] = {
+PRESETS: dict[Preset, ModelConfig] = {
     "cpu": ModelConfig(hidden=64, depth=2, heads=4),
     "paper": ModelConfig(hidden=256, depth=2, heads=4),
 }
 
 
 def model_preset(
-    preset: str, domain: str, width: int | None = None, depth: int | None = None
+    preset: Preset, domain: str, width: int | None = None, depth: int | None = None
 ) -> ModelConfig:
     """The preset's sizes for `domain`, with the DiT's width and depth where given."""
     config = dataclasses.replace(PRESETS[preset])

@@ -15,10 +15,10 @@ import os
 from pathlib import Path
 from typing import Any
 
-import gymnasium as gym
 import numpy as np
 import torch
 
+from stp.envs.rollout import action_bounds
 from stp.planning.config import PlannerConfig
 from stp.planning.planner import PlanStep, STPPlanner
 from stp.runs.run_dir import TrainedRun, load_run
@@ -117,9 +117,8 @@ def load_policy(
     run = load_run(Path(run_dir), device, value=config.value_kind)
     if action_low is None or action_high is None:
         env = run.task.make_env()
-        space = env.action_space
+        low, high = action_bounds(env)
         env.close()
-        assert isinstance(space, gym.spaces.Box), space
-        action_low = space.low if action_low is None else action_low
-        action_high = space.high if action_high is None else action_high
+        action_low = low if action_low is None else action_low
+        action_high = high if action_high is None else action_high
     return STPPolicy(run, config, np.asarray(action_low), np.asarray(action_high))

@@ -13,7 +13,7 @@ import tyro
 
 from stp.data.minari_tasks import task_named
 from stp.data.sources import recorded_environment
-from stp.models.config import PRESETS, ModelConfig, model_preset
+from stp.models.config import PRESETS, ModelConfig, Preset, model_preset
 from stp.objectives.config import ShortcutObjectiveConfig
 from stp.tasks import TaskSpec, TimeoutTail
 
@@ -41,7 +41,7 @@ class DataConfig:
 class TrainConfig:
     # task name from `stp tasks`, or minari:<dataset-id> for a local Minari dataset
     task: tyro.conf.Positional[str] = "maze2d-umaze"
-    preset: Literal["cpu", "paper"] = "cpu"  # network sizes, see PRESETS
+    preset: Preset = "cpu"  # network sizes, see PRESETS
     width: int | None = None  # the shortcut model's DiT width; default: the task's, else preset's
     depth: int | None = None  # its DiT blocks; default: the preset's
     steps: int | None = None  # gradient steps; default: the task's train_steps
