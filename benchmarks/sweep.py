@@ -102,6 +102,7 @@ VARIANTS: dict[str, PlannerConfig] = {
     # Plans ranked by IQL's Q of their first action (stp train-value --kind action).
     "stp-action-value": PlannerConfig(ranking="action-value"),
     "stp-action-value-c100": PlannerConfig(ranking="action-value", candidates=100),
+    "stp-action-value-c200": PlannerConfig(ranking="action-value", candidates=200),
     "stp-k1-no-warm-start": PlannerConfig(sampling_steps=1, warm_start=False),
     "stp-k2-no-warm-start": PlannerConfig(sampling_steps=2, warm_start=False),
     "stp-arrivals": PlannerConfig(),
