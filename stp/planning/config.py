@@ -7,8 +7,8 @@ import math
 from dataclasses import dataclass
 from typing import Literal
 
+from stp.runs.config import ValueKind
 from stp.tasks import FeasibilityMode, TaskSpec
-from stp.training.value_config import ValueKind
 
 # K beyond this is a typo, not a setting: it is K network calls per decision.
 MAX_SAMPLING_STEPS = 1000

@@ -17,6 +17,9 @@ from stp.models.config import PRESETS, ModelConfig, Preset, model_preset
 from stp.objectives.config import ShortcutObjectiveConfig
 from stp.tasks import TaskSpec, TimeoutTail
 
+# Which value `stp train-value` adds to a run, as RUN_DIR/<kind>_value.pt.
+ValueKind = Literal["state", "action"]
+
 
 @dataclass
 class DataConfig:

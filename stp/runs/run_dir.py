@@ -21,13 +21,13 @@ from stp.runs.config import (
     RESOLVED_FIELDS,
     RunConfig,
     TrainConfig,
+    ValueKind,
     config_from_dict,
     config_to_dict,
     run_task,
 )
 from stp.runs.value_file import load_value, train_hint
 from stp.tasks import TaskSpec
-from stp.training.value_config import ValueKind
 
 
 @dataclass(frozen=True)

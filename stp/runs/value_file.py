@@ -13,7 +13,7 @@ from torch import nn
 from stp.models.action_value import ActionValue
 from stp.models.state_value import StateValue
 from stp.runs.checkpoint import CheckpointError
-from stp.training.value_config import ValueKind
+from stp.runs.config import ValueKind
 
 
 def value_path(run_dir: Path, kind: ValueKind = "state") -> Path:

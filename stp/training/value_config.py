@@ -3,10 +3,8 @@
 from __future__ import annotations
 
 from dataclasses import dataclass
-from typing import Literal
 
-# Which value `stp train-value` learns; its file is `<kind>_value.pt` in the run.
-ValueKind = Literal["state", "action"]
+from stp.runs.config import ValueKind
 
 
 @dataclass
