@@ -6,9 +6,10 @@ from dataclasses import dataclass, field
 
 import gymnasium as gym
 import numpy as np
+import pytest
 
 from stp.envs.maze import D4RL_GOAL_RADIUS, MAZE_LAYOUTS
-from stp.envs.rollout import rollout
+from stp.envs.rollout import action_bounds, rollout
 from stp.tasks import TaskSpec, get_task
 
 MAZE = get_task("maze2d-umaze")
@@ -250,3 +251,15 @@ def test_an_early_fall_beside_a_long_episode_is_wrapped_and_closed_once() -> Non
     result = rollout(FallsAtOnceIfOdd, length, Factory("zero"), 2, seed=0, progress=False)
     np.testing.assert_array_equal(result.returns, [length, 1.0])
     assert FallsAtOnceIfOdd.closed == 2
+
+
+def test_action_bounds_are_the_box_corners_and_refuse_other_spaces() -> None:
+    env = get_task("maze2d-umaze").make_env()
+    low, high = action_bounds(env)
+    env.close()
+    np.testing.assert_array_equal(low, [-1.0, -1.0])
+    np.testing.assert_array_equal(high, [1.0, 1.0])
+    discrete = gym.make("CartPole-v1")
+    with pytest.raises(TypeError, match="continuous"):
+        action_bounds(discrete)
+    discrete.close()
