@@ -10,12 +10,12 @@ r_i = 1 when s_i is within 0.5 of it. `timeouts` marks the arrivals.
 
 from __future__ import annotations
 
-import gymnasium as gym
 import numpy as np
 from tqdm import tqdm
 
 from stp.envs.maze import Maze2DEnv, MazeLayout, goal_reward
 from stp.envs.maze_controller import WaypointController
+from stp.envs.rollout import action_bounds
 
 ACTION_NOISE = 0.5  # D4RL: N(0, 0.5^2) added to every action, then clipped
 
@@ -48,9 +48,7 @@ def generate_maze2d(
         "infos/qpos": np.zeros((num_transitions, 2), np.float32),
         "infos/qvel": np.zeros((num_transitions, 2), np.float32),
     }
-    space = env.action_space
-    assert isinstance(space, gym.spaces.Box), space
-    low, high = space.low, space.high
+    low, high = action_bounds(env)
     path_steps = 0
     for i in tqdm(range(num_transitions), desc=f"maze2d-{layout.name}", disable=not progress):
         action, arrived = controller.action(state[:2], state[2:])
