@@ -32,11 +32,17 @@ PolicyFactory = Callable[[int, gym.spaces.Box], BatchedPolicy]
 EnvFactory = Callable[[], gym.Env]  # a fresh environment, truncated at the episode length
 
 
-def action_bounds(env: gym.Env) -> tuple[np.ndarray, np.ndarray]:
-    """The low and high corners of `env`'s continuous (Box) action space, to clip to."""
+def box_action_space(env: gym.Env) -> gym.spaces.Box:
+    """`env`'s action space, refused unless continuous: the planner's actions are vectors."""
     space = env.action_space
     if not isinstance(space, gym.spaces.Box):
         raise TypeError(f"expected a continuous (Box) action space, got {space}")
+    return space
+
+
+def action_bounds(env: gym.Env) -> tuple[np.ndarray, np.ndarray]:
+    """The low and high corners of `env`'s continuous (Box) action space, to clip to."""
+    space = box_action_space(env)
     return space.low, space.high
 
 
@@ -105,9 +111,10 @@ def rollout(
     for first in range(0, episodes, parallel):
         ids = list(range(first, min(first + parallel, episodes)))
         envs: list[Any] = [make_env() for _ in ids]
-        policy = make_policy(first, envs[0].action_space)
+        space = box_action_space(envs[0])
+        policy = make_policy(first, space)
         obs = np.stack([env.reset(seed=seed + i)[0] for env, i in zip(envs, ids, strict=True)])
-        action_dim = envs[0].action_space.shape[0]
+        action_dim = space.shape[0]
         path = [obs]
         for step in range(episode_length):
             running = np.array([not isinstance(env, _Finished) for env in envs])

@@ -263,3 +263,15 @@ def test_action_bounds_are_the_box_corners_and_refuse_other_spaces() -> None:
     with pytest.raises(TypeError, match="continuous"):
         action_bounds(discrete)
     discrete.close()
+
+
+def test_rollout_refuses_a_discrete_action_space_before_building_the_policy() -> None:
+    built: list[int] = []
+
+    def factory(first: int, space: gym.spaces.Box) -> FakePolicy:
+        built.append(first)
+        return FakePolicy("zero", space.high)
+
+    with pytest.raises(TypeError, match="continuous"):
+        rollout(lambda: gym.make("CartPole-v1"), 10, factory, 1, progress=False)
+    assert built == []
