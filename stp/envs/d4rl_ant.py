@@ -17,6 +17,8 @@ import gymnasium as gym
 import numpy as np
 from gymnasium.envs.mujoco.ant_v5 import AntEnv
 
+from stp.envs.rollout import action_bounds
+
 ANT_XML = Path(__file__).parent / "assets" / "d4rl_ant.xml"
 FRAME_SKIP = 5  # d4rl/locomotion/ant.py: 5 x 0.02 s = 0.1 s per environment step
 ACTION_DIM = 8
@@ -29,11 +31,10 @@ class D4RLActions(gym.ActionWrapper):
 
     def __init__(self, env: gym.Env):
         super().__init__(env)
-        box = env.action_space
-        assert isinstance(box, gym.spaces.Box)
-        self._low = box.low.astype(np.float64)
-        self._high = box.high.astype(np.float64)
-        self.action_space = gym.spaces.Box(-1.0, 1.0, box.shape, np.float32)
+        low, high = action_bounds(env)
+        self._low = low.astype(np.float64)
+        self._high = high.astype(np.float64)
+        self.action_space = gym.spaces.Box(-1.0, 1.0, low.shape, np.float32)
 
     def action(self, action: np.ndarray) -> np.ndarray:
         action = np.asarray(action, dtype=np.float64)
