@@ -111,57 +111,59 @@ def rollout(
     for first in range(0, episodes, parallel):
         ids = list(range(first, min(first + parallel, episodes)))
         envs: list[Any] = [make_env() for _ in ids]
-        space = box_action_space(envs[0])
-        policy = make_policy(first, space)
-        obs = np.stack([env.reset(seed=seed + i)[0] for env, i in zip(envs, ids, strict=True)])
-        action_dim = space.shape[0]
-        path = [obs]
-        for step in range(episode_length):
-            running = np.array([not isinstance(env, _Finished) for env in envs])
-            tick = time.perf_counter()
-            if running.all():
-                decision = policy.act(obs)
-                actions = decision.actions
-            else:  # ask only for the episodes still running; the others' actions are unused
-                rows = np.flatnonzero(running)
-                decision = policy.act(obs[rows], rows)
-                chosen = np.asarray(decision.actions)
-                actions = np.zeros((len(envs), action_dim), dtype=chosen.dtype)
-                actions[rows] = chosen
-            seconds += time.perf_counter() - tick
-            calls += 1
-            actions_asked += int(running.sum())
-            if first == 0 and step in record_steps and running.all():
-                recorded[step] = decision
-            if first == 0:
-                for j, recording in enumerate(recordings):
-                    if running[j]:
-                        row = j if running.all() else int(np.searchsorted(rows, j))
-                        _record_step(recording, envs[j], decision, row)
-            next_obs = []
-            for j, env in enumerate(envs):
-                o, reward, terminated, _, info = env.step(actions[j])
-                rewards[ids[j], step] = reward
-                successes[ids[j]] |= bool(info.get("success", False))
-                next_obs.append(o)
-                # Every env has the same time limit; a terminated one (e.g. a fallen
-                # hopper) stops collecting reward but keeps stepping harmlessly.
-                if terminated and not isinstance(env, _Finished):
-                    envs[j] = _Finished(o, env)
-            obs = np.stack(next_obs)
-            path.append(obs)
-            bar.update(len(ids))
-            if all(isinstance(env, _Finished) for env in envs):
-                # All fell: nothing more to earn. Hold the last states to the time limit.
-                remaining = episode_length - step - 1
-                path.extend([obs] * remaining)
-                bar.update(len(ids) * remaining)
-                break
-        for j, recording in enumerate(recordings if first == 0 else []):
-            if not isinstance(envs[j], _Finished):  # the state the last action led to
-                _record_step(recording, envs[j], None, 0)
-        for env in envs:
-            env.close()
+        try:  # the batch's environments are closed even when the policy or a step fails
+            space = box_action_space(envs[0])
+            policy = make_policy(first, space)
+            obs = np.stack([env.reset(seed=seed + i)[0] for env, i in zip(envs, ids, strict=True)])
+            action_dim = space.shape[0]
+            path = [obs]
+            for step in range(episode_length):
+                running = np.array([not isinstance(env, _Finished) for env in envs])
+                tick = time.perf_counter()
+                if running.all():
+                    decision = policy.act(obs)
+                    actions = decision.actions
+                else:  # ask only for the episodes still running; the others' actions are unused
+                    rows = np.flatnonzero(running)
+                    decision = policy.act(obs[rows], rows)
+                    chosen = np.asarray(decision.actions)
+                    actions = np.zeros((len(envs), action_dim), dtype=chosen.dtype)
+                    actions[rows] = chosen
+                seconds += time.perf_counter() - tick
+                calls += 1
+                actions_asked += int(running.sum())
+                if first == 0 and step in record_steps and running.all():
+                    recorded[step] = decision
+                if first == 0:
+                    for j, recording in enumerate(recordings):
+                        if running[j]:
+                            row = j if running.all() else int(np.searchsorted(rows, j))
+                            _record_step(recording, envs[j], decision, row)
+                next_obs = []
+                for j, env in enumerate(envs):
+                    o, reward, terminated, _, info = env.step(actions[j])
+                    rewards[ids[j], step] = reward
+                    successes[ids[j]] |= bool(info.get("success", False))
+                    next_obs.append(o)
+                    # Every env has the same time limit; a terminated one (e.g. a fallen
+                    # hopper) stops collecting reward but keeps stepping harmlessly.
+                    if terminated and not isinstance(env, _Finished):
+                        envs[j] = _Finished(o, env)
+                obs = np.stack(next_obs)
+                path.append(obs)
+                bar.update(len(ids))
+                if all(isinstance(env, _Finished) for env in envs):
+                    # All fell: nothing more to earn. Hold the last states to the time limit.
+                    remaining = episode_length - step - 1
+                    path.extend([obs] * remaining)
+                    bar.update(len(ids) * remaining)
+                    break
+            for j, recording in enumerate(recordings if first == 0 else []):
+                if not isinstance(envs[j], _Finished):  # the state the last action led to
+                    _record_step(recording, envs[j], None, 0)
+        finally:
+            for env in envs:
+                env.close()
         paths.append(np.stack(path, axis=1))
     bar.close()
     return RolloutResult(

@@ -275,3 +275,21 @@ def test_rollout_refuses_a_discrete_action_space_before_building_the_policy() ->
     with pytest.raises(TypeError, match="continuous"):
         rollout(lambda: gym.make("CartPole-v1"), 10, factory, 1, progress=False)
     assert built == []
+
+
+@pytest.mark.parametrize("fails_in", ["make_policy", "act"])
+def test_a_failing_policy_still_closes_the_batch_environments(fails_in: str) -> None:
+    FallsAtOnceIfOdd.closed = 0
+
+    class Broken:
+        def act(self, observations: np.ndarray, rows: np.ndarray | None = None) -> Step:
+            raise RuntimeError("policy failed")
+
+    def factory(first: int, space: gym.spaces.Box) -> Broken:
+        if fails_in == "make_policy":
+            raise RuntimeError("policy failed")
+        return Broken()
+
+    with pytest.raises(RuntimeError, match="policy failed"):
+        rollout(FallsAtOnceIfOdd, 5, factory, 3, parallel=3, progress=False)
+    assert FallsAtOnceIfOdd.closed == 3
