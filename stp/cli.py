@@ -31,12 +31,14 @@ class Generate:
     AntMaze: in D4RL's AntMaze, breadth-first-search waypoints followed by a
     direction-following SAC ant of D4RL's physics, stp's shipped one for seed 0, else
     trained once per seed (150k steps, about 20 minutes on a CPU core) and saved there too.
+    Kitchen: scripted Franka controllers doing the subtasks (not D4RL's human
+    demonstrations).
     """
 
     task: tyro.conf.Positional[str]  # task name, e.g. maze2d-umaze or hopper-medium
-    num_transitions: int | None = (
-        None  # transitions (default: D4RL's: maze 1M / 2M / 4M, medium 1M)
-    )
+    # transitions; default D4RL's size: maze2d 1M / 2M / 4M, antmaze 1M, locomotion
+    # medium 1M, kitchen 137k (medium-replay: set by its SAC run's replay buffer)
+    num_transitions: int | None = None
     seed: int = 0  # collection seed; the same seed gives the same file
     data_dir: Path | None = None  # default: $STP_DATA_DIR or ~/.cache/stp
     behaviour: BehaviourConfig = field(default_factory=BehaviourConfig)  # locomotion only
