@@ -15,8 +15,10 @@ from pathlib import Path
 import numpy as np
 import torch
 from _d3rlpy_recipe import baseline_recipe, check_recipe
+from _data_stamp import check_data_file, stamp_data_file
 
 from stp.data.d4rl import write_d4rl
+from stp.data.generation import generated_file
 from stp.data.sources import load_task_episodes
 from stp.envs.rollout import rollout
 from stp.evaluation.scores import ScoreSummary, summarize
@@ -66,7 +68,8 @@ def trained_policy(task_name: str, algo: str, steps: int, seed: int, root: Path)
     """Train `algo` on the task's generated data unless already done; returns its dir.
 
     A policy already there is reused only if it was trained with the current recipe
-    (`check_cached_baseline`). d3rlpy reads the episodes stp's own loader yields (the file's
+    (`check_cached_baseline`) and, where it is stamped, on the file now on disk
+    (`check_data_file`). d3rlpy reads the episodes stp's own loader yields (the file's
     episodes, the Kitchen's 30-dim state), written in D4RL's layout beside the policy and
     deleted once d3rlpy exits, so a baseline learns from exactly the states its evaluation
     observes.
@@ -77,10 +80,15 @@ def trained_policy(task_name: str, algo: str, steps: int, seed: int, root: Path)
         )
     task = get_task(task_name)
     out = baseline_dir(task.name, algo, steps, seed, root)
+    _, source = generated_file(task, None, 0, None)  # the file baseline_training_file reads
     if (out / "policy.pt").exists():
         check_cached_baseline(out, task_name, algo, steps)
+        if source.is_file():
+            check_data_file(out, source)
     else:
         data = baseline_training_file(task_name, out)
+        if source.is_file():
+            stamp_data_file(out, source)
         command = [str(D3RLPY_PYTHON), "benchmarks/d3rlpy_train.py", "--data", str(data)]
         command += ["--algo", algo, "--steps", str(steps), "--seed", str(seed)]
         command += ["--domain", task.domain]

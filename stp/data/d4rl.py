@@ -9,6 +9,7 @@ controller's paths between arrivals, which is how maze planners cut them.
 
 from __future__ import annotations
 
+import hashlib
 import io
 from pathlib import Path
 
@@ -70,6 +71,23 @@ def read_d4rl_arrays(path: Path | str) -> tuple[dict[str, np.ndarray], dict]:
     except UNREADABLE_HDF5 as error:
         raise unreadable(path, error) from None
     return arrays, attrs
+
+
+def d4rl_fingerprint(path: Path | str) -> str:
+    """A short hash of a D4RL-layout file's per-step arrays (D4RL's five keys), to tell
+    which data a result came from: the file's bytes differ between two generations of the
+    same data, since HDF5 keeps creation times."""
+    digest = hashlib.blake2b(digest_size=8)
+    try:
+        with h5py.File(path, "r") as f:
+            for key in (*REQUIRED_KEYS, "timeouts"):
+                if key in f:
+                    value = np.ascontiguousarray(f[key][()])
+                    digest.update(f"{key}:{value.dtype.str}:{value.shape}".encode())
+                    digest.update(value.tobytes())
+    except UNREADABLE_HDF5 as error:
+        raise unreadable(path, error) from None
+    return digest.hexdigest()
 
 
 def check_array(path: Path | str, key: str, value: np.ndarray, per_step: bool) -> None:
