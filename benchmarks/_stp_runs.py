@@ -10,6 +10,7 @@ import json
 import time
 from pathlib import Path
 
+from _data_stamp import check_data_file, stamp_data_file, stamped_fingerprint
 from filelock import FileLock
 
 from stp.data.generation import generate_if_missing
@@ -27,16 +28,24 @@ from stp.training.value import train_value
 from stp.training.value_config import ValueConfig
 
 
-def train_or_reuse(config: RunConfig, progress: bool = True, device: str = "cpu") -> Path:
+def train_or_reuse(
+    config: RunConfig, progress: bool = True, device: str = "cpu", data_file: Path | None = None
+) -> Path:
     """Train `config`'s run, resume it, or reuse it when finished; returns its directory.
 
     A finished run is returned without taking its lock, so evaluations run side by side;
-    one with other settings in the same directory is refused (`resumes`).
+    one with other settings in the same directory is refused (`resumes`). `data_file`, the
+    generated file the run learns from, is stamped into a run trained here (the trainer
+    refuses to resume a run on other data) and checked against a finished run's stamp.
     """
     resume = resumes(config)
     if resume and trained_step(config.run_dir) >= config.steps:
+        if data_file is not None:
+            check_data_file(config.run_dir, data_file)
         return config.run_dir
     train(config, resume=resume, progress=progress, device=device)
+    if data_file is not None:
+        stamp_data_file(config.run_dir, data_file)
     return config.run_dir
 
 
@@ -67,9 +76,9 @@ def trained(
     )
     timing = run_dir / "train_seconds.json"
     spent = json.loads(timing.read_text())["seconds"] if timing.exists() else 0.0
-    generate_if_missing(get_task(task), progress=False)
+    data_file = generate_if_missing(get_task(task), progress=False)
     tick = time.perf_counter()
-    train_or_reuse(config, device=device)
+    train_or_reuse(config, device=device, data_file=data_file)
     spent += time.perf_counter() - tick  # a reused run adds about nothing
     timing.write_text(json.dumps({"seconds": spent}) + "\n")
     return run_dir, spent
@@ -81,7 +90,8 @@ def evaluated(
     """The run's evaluation JSON for these settings, computed only if not there yet (or,
     on Maze2D, if it was made under PointMaze's start rule rather than D4RL's, or, ranked
     by a trained value, if another value ranked it), with the run's training time and DiT
-    sizes (plus the value's training time)."""
+    sizes (plus the value's training time) and the fingerprint of the file it was trained
+    on (None for a run the sweep did not stamp)."""
     config = read_config(run_dir)
     task = get_task(config.task)
     planner = planner.resolve(task)
@@ -107,7 +117,8 @@ def evaluated(
     sizes = {"width": config.model.hidden, "depth": config.model.depth}
     seconds = logged_train_seconds(run_dir)
     seconds = None if seconds is None else seconds + extra_seconds
-    return {**result, "train_seconds": seconds, **sizes}
+    data = {"data_fingerprint": stamped_fingerprint(run_dir)}
+    return {**result, "train_seconds": seconds, **sizes, **data}
 
 
 def logged_train_seconds(run_dir: Path) -> float | None:

@@ -60,6 +60,7 @@ from typing import Any
 import numpy as np
 from _common import OUT, over_seeds, table
 from _d3rlpy import ALGOS, baseline_dir, check_cached_baseline, evaluate_baseline
+from _data_stamp import check_data_file, stamped_fingerprint
 from _jobs import LocalJobs, Needs, RayJobs
 from _stp_runs import evaluated, train_or_reuse
 
@@ -215,9 +216,10 @@ def trained_run(
 ) -> Path:
     """Job: train (or resume, or reuse) one run; returns its directory.
 
-    `data_file` is the data job's result, passed so that this job waits for it.
+    `data_file` is the data job's result: this job waits for it, and the run is stamped
+    with it (None: the run reads a file the sweep did not generate, and is not stamped).
     """
-    return train_or_reuse(config, progress=progress, device=device)
+    return train_or_reuse(config, progress=progress, device=device, data_file=data_file)
 
 
 @dataclass(frozen=True)
@@ -356,12 +358,15 @@ def baseline_evaluated(
 ) -> dict:
     """Job: a d3rlpy baseline's evaluation, in the fields of an STP evaluation JSON.
 
-    Cached beside its exported policy; `data_file` is passed so the job waits for the data.
+    Cached beside its exported policy; `data_file` is passed so the job waits for the data,
+    and a cached evaluation of a policy stamped with another file is refused.
     """
     out = baseline_dir(task, algo, sweep.baseline_steps, seed, root)
     cached = out / f"eval-n{sweep.episodes}-seed{sweep.episode_seed}.json"
-    if cached.exists():  # of the policy there, which must have the current recipe
+    if cached.exists():  # of the policy there: the current recipe's, on the current file
         check_cached_baseline(out, task, algo, sweep.baseline_steps)
+        if data_file is not None:
+            check_data_file(out, data_file)
     else:
         result = evaluate_baseline(
             task, algo, sweep.baseline_steps, seed, sweep.episodes, root, sweep.episode_seed
@@ -370,7 +375,7 @@ def baseline_evaluated(
         summary.update(train_step=sweep.baseline_steps, train_seconds=result.train_seconds)
         out.mkdir(parents=True, exist_ok=True)
         cached.write_text(json.dumps(summary, indent=2) + "\n")
-    return json.loads(cached.read_text())
+    return {**json.loads(cached.read_text()), "data_fingerprint": stamped_fingerprint(out)}
 
 
 def records(
@@ -382,9 +387,13 @@ def records(
     data_file: Path | None = None,
 ) -> list[dict]:
     """One record per protocol from the per-seed evaluation JSONs; AntMaze's carry the
-    environment they were evaluated in (`env`: "d4rl" or "gymnasium-robotics"), and those on
-    a generated locomotion file its data's own score (`data_behaviour_score`)."""
+    environment they were evaluated in (`env`: "d4rl" or "gymnasium-robotics"), those on
+    a generated locomotion file its data's own score (`data_behaviour_score`), and those whose
+    every seed was trained on one stamped file its fingerprint (`data_fingerprint`)."""
     behaviour = behaviour_score(data_file) if get_task(task).domain == "locomotion" else None
+    # The file every seed was trained on, where each seed's training is stamped with it.
+    stamps = {r.get("data_fingerprint") for r in results}
+    fingerprint = stamps.pop() if len(stamps) == 1 else None
     out = []
     # Each seed's training time, or None where one seed's is unknown.
     known = [r["train_seconds"] for r in results if r.get("train_seconds") is not None]
@@ -429,6 +438,7 @@ def records(
                 **({"data": "scripted"} if get_task(task).collector == "kitchen-scripts" else {}),
                 **({"starts": results[0]["starts"]} if "starts" in results[0] else {}),
                 **({"data_behaviour_score": behaviour} if behaviour is not None else {}),
+                **({"data_fingerprint": fingerprint} if fingerprint is not None else {}),
             }
         )
     return out

@@ -68,6 +68,11 @@ def test_a_tiny_sweep_on_ray_gives_the_records_of_a_local_one(
     ]
     sizes = (base.model.hidden, base.model.depth)
     assert all((r["width"], r["depth"]) == sizes for r in on_ray)  # the runs' own DiT
+    # Each run is stamped with the file the sweep generated, and the records say which.
+    from stp.data.d4rl import d4rl_fingerprint
+
+    data_file = sweeps.prepared_data(base)
+    assert {r["data_fingerprint"] for r in on_ray + here} == {d4rl_fingerprint(data_file)}
 
 
 @pytest.mark.parametrize("algo", ["bc", "iql", "td3bc"])
@@ -285,6 +290,66 @@ def test_a_cached_baseline_is_reused_only_under_the_recipe_it_was_trained_with(
     assert commands == []  # never retrained over the cached policy
 
 
+def _small_d4rl_file(path: Path, seed: int) -> Path:
+    import numpy as np
+
+    from stp.data.d4rl import write_d4rl
+
+    rng = np.random.default_rng(seed)
+    arrays = {"observations": rng.normal(size=(5, 11)), "actions": rng.normal(size=(5, 3))}
+    arrays |= {"rewards": np.ones(5), "terminals": np.zeros(5, bool)}
+    return write_d4rl(path, arrays)
+
+
+def test_a_cached_baseline_trained_on_another_file_is_refused_with_both_fingerprints(
+    tmp_path: Path, monkeypatch: pytest.MonkeyPatch
+):
+    import _d3rlpy
+    from _d3rlpy_recipe import RECIPE_FILE, baseline_recipe
+    from _data_stamp import StaleDataError, stamped_fingerprint
+
+    from stp.data.d4rl import d4rl_fingerprint
+    from stp.data.generation import generated_file
+    from stp.tasks import get_task
+
+    monkeypatch.setenv("STP_DATA_DIR", str(tmp_path / "data"))
+    _, file = generated_file(get_task("hopper-medium"), None, 0, None)
+    file.parent.mkdir()
+    _small_d4rl_file(file, seed=0)
+
+    def d3rlpy_train(command: list[str], check: bool) -> None:  # what d3rlpy_train.py leaves
+        out = Path(command[command.index("--out") + 1])
+        (out / "policy.pt").write_bytes(b"")
+        (out / RECIPE_FILE).write_text(json.dumps(baseline_recipe("iql", "locomotion", 10)))
+
+    monkeypatch.setattr(_d3rlpy, "D3RLPY_PYTHON", tmp_path)
+    monkeypatch.setattr(_d3rlpy.subprocess, "run", d3rlpy_train)
+    monkeypatch.setattr(_d3rlpy, "baseline_training_file", _empty_training_file)
+    out = _d3rlpy.trained_policy("hopper-medium", "iql", 10, 0, tmp_path)
+    first = stamped_fingerprint(out)
+    assert first == d4rl_fingerprint(file)
+    assert _d3rlpy.trained_policy("hopper-medium", "iql", 10, 0, tmp_path) == out  # same file
+
+    _small_d4rl_file(file, seed=1)  # the file made again, with other data
+    with pytest.raises(StaleDataError, match=rf"another .*\(data fingerprint {first}, the file"):
+        _d3rlpy.trained_policy("hopper-medium", "iql", 10, 0, tmp_path)
+    sweep = sweeps.Sweep(["hopper-medium"], [0], ["iql"], 20, 2, 0, tmp_path, 10)
+    (out / "eval-n2-seed0.json").write_text(json.dumps({"score": 1.0}))
+    with pytest.raises(StaleDataError, match="delete the folder to retrain it on this file"):
+        sweeps.baseline_evaluated("hopper-medium", "iql", 0, sweep, tmp_path, file)
+
+
+def test_a_record_carries_the_data_fingerprint_only_when_every_seed_is_stamped_with_it():
+    result = {"score_mean": 10.0, "episodes": 2, "train_step": 5, "success_rate": None}
+    sweep = sweeps.Sweep(["kitchen-mixed"], [0, 1], ["bc"], 5, 2, 0, None, 5)
+    stamped = [{**result, "data_fingerprint": "ab12"}] * 2
+    (record,) = sweeps.records("kitchen-mixed", "bc", stamped, sweep)
+    assert record["data_fingerprint"] == "ab12"
+    one_unknown = [stamped[0], {**result, "data_fingerprint": None}]
+    (record,) = sweeps.records("kitchen-mixed", "bc", one_unknown, sweep)
+    assert "data_fingerprint" not in record
+
+
 def test_a_cached_baseline_evaluation_is_refused_under_another_recipe(tmp_path: Path):
     from _d3rlpy_recipe import RECIPE_FILE, StaleBaselineError, baseline_recipe
 
@@ -297,7 +362,8 @@ def test_a_cached_baseline_evaluation_is_refused_under_another_recipe(tmp_path: 
         sweeps.baseline_evaluated("kitchen-mixed", "bc", 0, sweep, tmp_path, None)
     (out / RECIPE_FILE).write_text(json.dumps(baseline_recipe("bc", "kitchen", 300)))
     assert sweeps.baseline_evaluated("kitchen-mixed", "bc", 0, sweep, tmp_path, None) == {
-        "score": 1.0
+        "score": 1.0,
+        "data_fingerprint": None,  # not stamped: trained without the sweep's stamp
     }
 
 

@@ -8,7 +8,7 @@ import h5py
 import numpy as np
 import pytest
 
-from stp.data.d4rl import load_d4rl, read_d4rl_arrays, write_d4rl
+from stp.data.d4rl import d4rl_fingerprint, load_d4rl, read_d4rl_arrays, write_d4rl
 from stp.data.episodes import DatasetError
 
 
@@ -214,3 +214,18 @@ def test_not_hdf5_refused(tmp_path: Path) -> None:
         load_d4rl(path)
     assert str(path) in str(info.value)
     assert path.read_bytes() == before
+
+
+def test_fingerprint_names_the_data_not_the_file_bytes(tmp_path: Path) -> None:
+    first = write_d4rl(tmp_path / "a.hdf5", _arrays(), {"generator": "x"})
+    again = write_d4rl(tmp_path / "b.hdf5", _arrays(), {"generator": "y"})
+    assert d4rl_fingerprint(first) == d4rl_fingerprint(again)
+    changed = _arrays()
+    changed["actions"][5, 1] += 1e-3
+    assert d4rl_fingerprint(write_d4rl(tmp_path / "c.hdf5", changed)) != d4rl_fingerprint(first)
+    flags = _arrays()
+    flags["timeouts"][9] = True  # another episode boundary, same steps
+    assert d4rl_fingerprint(write_d4rl(tmp_path / "d.hdf5", flags)) != d4rl_fingerprint(first)
+    (tmp_path / "e.hdf5").write_bytes(b"not hdf5")
+    with pytest.raises(DatasetError, match=r"e\.hdf5: not a readable HDF5 file"):
+        d4rl_fingerprint(tmp_path / "e.hdf5")
