@@ -16,6 +16,7 @@ from typing import TYPE_CHECKING
 
 from stp.data.d4rl import write_d4rl
 from stp.data.episodes import DatasetError
+from stp.data.generate.provenance import generated_attrs
 from stp.data.paths import generated_dataset_path, read_instead, resolve_data_dir
 from stp.storage import check_writable
 from stp.tasks import TaskSpec
@@ -144,7 +145,7 @@ def generate_dataset(
     arrays = generate_maze2d(
         MAZE_LAYOUTS[task.maze], n, seed, task.episode_length, progress=progress
     )
-    attrs = {"task": task.name, "seed": seed, "generator": "stp waypoint controller (D4RL)"}
+    attrs = generated_attrs(task.name, seed, "stp waypoint controller (D4RL)")
     return write_d4rl(path, arrays, attrs)
 
 
@@ -191,12 +192,12 @@ def _generate_locomotion(
     model = locomotion.load_behaviour_policy(policy_path)
     assert num_transitions is not None  # medium: D4RL's size unless given
     arrays = locomotion.collect_with_policy(model, task, num_transitions, seed, progress=progress)
-    attrs = {
-        "task": task.name,
-        "seed": seed,
-        "generator": f"stp SAC behaviour policy {policy_path.name} (D4RL medium)",
-        "behaviour_score": locomotion.dataset_score(arrays, task),
-    }
+    attrs = generated_attrs(
+        task.name,
+        seed,
+        f"stp SAC behaviour policy {policy_path.name} (D4RL medium)",
+        behaviour_score=locomotion.dataset_score(arrays, task),
+    )
     return write_d4rl(path, arrays, attrs)
 
 
@@ -244,13 +245,13 @@ def _generate_antmaze(
         seed,
         progress=progress,
     )
-    attrs = {
-        "task": task.name,
-        "seed": seed,
-        "generator": f"stp BFS waypoints + SAC ant {policy_path.name} (D4RL antmaze)",
-        "environment": "d4rl",  # recorded in D4RL's AntMaze (stp.envs.antmaze)
-        "behaviour_success": success,  # share of episodes reaching their commanded goal
-    }
+    attrs = generated_attrs(
+        task.name,
+        seed,
+        f"stp BFS waypoints + SAC ant {policy_path.name} (D4RL antmaze)",
+        environment="d4rl",  # recorded in D4RL's AntMaze (stp.envs.antmaze)
+        behaviour_success=success,  # share of episodes reaching their commanded goal
+    )
     return write_d4rl(path, arrays, attrs)
 
 
@@ -265,12 +266,12 @@ def _generate_kitchen(
     arrays, collection = collect_kitchen(
         kitchen_targets(task), kind, num_transitions, seed, progress=progress
     )
-    attrs = {
-        "task": task.name,
-        "seed": seed,
-        "generator": f"stp scripted Franka controllers (D4RL kitchen-{kind} composition)",
+    attrs = generated_attrs(
+        task.name,
+        seed,
+        f"stp scripted Franka controllers (D4RL kitchen-{kind} composition)",
         # said plainly in the file: D4RL's kitchen data are human demonstrations
-        "note": "scripted demonstrations, not D4RL's human demonstrations",
-        "collection": json.dumps(collection.summary()),
-    }
+        note="scripted demonstrations, not D4RL's human demonstrations",
+        collection=json.dumps(collection.summary()),
+    )
     return write_d4rl(path, arrays, attrs)

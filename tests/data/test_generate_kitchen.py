@@ -3,8 +3,10 @@ composition and layout, and a generated file read back as a D4RL kitchen file.""
 
 from __future__ import annotations
 
+import json
 from collections.abc import Iterator
 
+import mujoco
 import numpy as np
 import pytest
 from user_formats import d4rl_kitchen_reward
@@ -163,6 +165,9 @@ def test_generated_file_has_d4rls_layout_and_rewards(partial_file):
     assert ends[-1] == SMALL - 1 and len(ends) >= 2
     assert attrs["task"] == "kitchen-partial" and "scripted" in attrs["generator"]
     assert "not D4RL's human demonstrations" in attrs["note"]
+    # the software that made it: another MuJoCo makes other data from the same seed
+    versions = json.loads(attrs["versions"])
+    assert versions["mujoco"] == mujoco.__version__ and versions["numpy"] == np.__version__
 
 
 def test_generated_file_loads_as_a_d4rl_kitchen_file(partial_file):

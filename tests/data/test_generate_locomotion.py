@@ -58,6 +58,7 @@ def test_training_saves_policy_record_and_replay_file(root: Path) -> None:
     arrays, attrs = read_d4rl_arrays(replay_path)
     assert len(arrays["rewards"]) == SAC_STEPS  # every transition of the run, in order
     assert attrs["sac_steps"] == SAC_STEPS and attrs["task"] == "hopper-medium-replay"
+    assert json.loads(attrs["versions"])["stable-baselines3"] is not None  # SAC made it
     assert_episodes_are_contiguous(arrays)
     assert np.abs(arrays["actions"]).max() <= 1.0  # unscaled back to the env's bounds
     assert arrays["observations"].shape == (SAC_STEPS, 11)

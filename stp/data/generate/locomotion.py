@@ -27,6 +27,7 @@ from tqdm import tqdm
 from stp.atomic import atomic_write
 from stp.data.d4rl import write_d4rl
 from stp.data.generate.behaviour_config import BehaviourConfig
+from stp.data.generate.provenance import generated_attrs
 from stp.data.generate.sac_runs import (
     has_partial,
     learn_resumably,
@@ -184,13 +185,13 @@ def train_behaviour_policy(
     write_d4rl(
         replay_path,
         replay,
-        {
-            "task": f"{robot_name(task)}-medium-replay",
-            "seed": seed,
-            "generator": "stp SAC replay buffer (D4RL medium-replay)",
-            "sac_steps": record.sac_steps,
-            "behaviour_score": dataset_score(replay, task),
-        },
+        generated_attrs(
+            f"{robot_name(task)}-medium-replay",
+            seed,
+            "stp SAC replay buffer (D4RL medium-replay)",
+            sac_steps=record.sac_steps,
+            behaviour_score=dataset_score(replay, task),
+        ),
     )
     atomic_write(policy_path, model.save, ".zip")
     write_record(policy_path.with_suffix(".json"), record)
