@@ -10,7 +10,7 @@ import json
 import time
 from pathlib import Path
 
-from _data_stamp import check_data_file, stamp_data_file, stamped_fingerprint
+from _data_stamp import StaleDataError, check_data_file, stamp_data_file, stamped_fingerprint
 from filelock import FileLock
 
 from stp.data.generation import generate_if_missing
@@ -18,12 +18,13 @@ from stp.envs.maze import MAZE2D_STARTS
 from stp.evaluation.evaluate import evaluate_run
 from stp.objectives.config import ShortcutObjectiveConfig
 from stp.planning.config import PlannerConfig
+from stp.runs.checkpoint import load_checkpoint
 from stp.runs.config import RunConfig, TrainConfig, resolve_config
 from stp.runs.run_dir import RunPaths, read_config, trained_step
 from stp.runs.value_file import read_value, value_settings
 from stp.tasks import get_task
 from stp.training.resuming import resumes
-from stp.training.trainer import train
+from stp.training.trainer import train, training_episodes
 from stp.training.value import train_value
 from stp.training.value_config import ValueConfig
 
@@ -36,10 +37,13 @@ def train_or_reuse(
     A finished run is returned without taking its lock, so evaluations run side by side;
     one with other settings in the same directory is refused (`resumes`). `data_file`, the
     generated file the run learns from, is stamped into a run trained here (the trainer
-    refuses to resume a run on other data) and checked against a finished run's stamp.
+    refuses to resume a run on other data) and checked against a finished run's stamp; a
+    finished run without one is stamped once its checkpoint shows it trained on this file.
     """
     resume = resumes(config)
     if resume and trained_step(config.run_dir) >= config.steps:
+        if data_file is not None and stamped_fingerprint(config.run_dir) is None:
+            stamp_if_trained_on(config, data_file)
         if data_file is not None:
             check_data_file(config.run_dir, data_file)
         return config.run_dir
@@ -47,6 +51,20 @@ def train_or_reuse(
     if data_file is not None:
         stamp_data_file(config.run_dir, data_file)
     return config.run_dir
+
+
+def stamp_if_trained_on(config: RunConfig, data_file: Path) -> None:
+    """Stamp a finished run that carries no stamp with `data_file`, once its checkpoint's
+    fingerprint of the episodes it trained on is that of the episodes the file gives now;
+    refuse the run otherwise."""
+    trained_on = load_checkpoint(RunPaths(config.run_dir).last)["meta"]["data_fingerprint"]
+    episodes, _ = training_episodes(get_task(config.task), config.data)
+    if episodes.fingerprint() != trained_on:
+        raise StaleDataError(
+            f"{config.run_dir} was trained on other data than {data_file} holds now; delete "
+            "the folder to retrain it on this file, or pass another --root"
+        )
+    stamp_data_file(config.run_dir, data_file)
 
 
 def trained(

@@ -339,6 +339,33 @@ def test_a_cached_baseline_trained_on_another_file_is_refused_with_both_fingerpr
         sweeps.baseline_evaluated("hopper-medium", "iql", 0, sweep, tmp_path, file)
 
 
+def test_a_finished_unstamped_run_is_stamped_only_if_its_checkpoint_saw_the_file_s_data(
+    tiny_config: TrainConfig, tiny_run: Path, monkeypatch: pytest.MonkeyPatch
+):
+    import _stp_runs
+    from _data_stamp import StaleDataError, stamped_fingerprint
+
+    from stp.data.d4rl import d4rl_fingerprint
+    from stp.runs.config import resolve_config
+
+    config = resolve_config(tiny_config)
+    data_file = sweeps.prepared_data(tiny_config)
+    assert data_file is not None and stamped_fingerprint(tiny_run) is None  # `stp train`'s
+    assert _stp_runs.train_or_reuse(config, data_file=data_file) == tiny_run
+    assert stamped_fingerprint(tiny_run) == d4rl_fingerprint(data_file)
+
+    (tiny_run / "data_file.json").unlink()
+    checkpoint = _stp_runs.load_checkpoint
+    monkeypatch.setattr(  # a checkpoint that trained on other episodes
+        _stp_runs,
+        "load_checkpoint",
+        lambda path: {"meta": {**checkpoint(path)["meta"], "data_fingerprint": "0" * 16}},
+    )
+    with pytest.raises(StaleDataError, match=r"trained on other data than .* holds now"):
+        _stp_runs.train_or_reuse(config, data_file=data_file)
+    assert stamped_fingerprint(tiny_run) is None
+
+
 def test_a_record_carries_the_data_fingerprint_only_when_every_seed_is_stamped_with_it():
     result = {"score_mean": 10.0, "episodes": 2, "train_step": 5, "success_rate": None}
     sweep = sweeps.Sweep(["kitchen-mixed"], [0, 1], ["bc"], 5, 2, 0, None, 5)
