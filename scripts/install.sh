@@ -2,7 +2,7 @@
 # Creates .venv and installs stp into it. Keeps a torch that is already importable
 # (for example your CUDA build); otherwise installs torch's CPU build 2.13.0 first, so
 # the range in pyproject.toml does not pull a multi-GB CUDA build. MuJoCo, NumPy and the
-# Gymnasium stack come at the versions in constraints.txt, which the records were made with.
+# Gymnasium stack come at the versions in constraints.txt, those of the records.
 set -euo pipefail
 cd "$(dirname "$0")/.."
 PY=${PYTHON:-python3}
