@@ -44,7 +44,7 @@ def train_or_reuse(
     if resume and trained_step(config.run_dir) >= config.steps:
         if data_file is not None and stamped_fingerprint(config.run_dir) is None:
             stamp_if_trained_on(config, data_file)
-        if data_file is not None:
+        elif data_file is not None:
             check_data_file(config.run_dir, data_file)
         return config.run_dir
     train(config, resume=resume, progress=progress, device=device)
@@ -135,8 +135,8 @@ def evaluated(
     sizes = {"width": config.model.hidden, "depth": config.model.depth}
     seconds = logged_train_seconds(run_dir)
     seconds = None if seconds is None else seconds + extra_seconds
-    data = {"data_fingerprint": stamped_fingerprint(run_dir)}
-    return {**result, "train_seconds": seconds, **sizes, **data}
+    fingerprint = stamped_fingerprint(run_dir)
+    return {**result, "train_seconds": seconds, **sizes, "data_fingerprint": fingerprint}
 
 
 def logged_train_seconds(run_dir: Path) -> float | None:
